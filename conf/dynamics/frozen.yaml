@@ -1,0 +1,10 @@
+# A dynamics RSSM pretrained by mode=pretrain_dynamics, kept fixed (the paper's setting).
+name: frozen
+checkpoint: ???    # dynamics.checkpoint=outputs/.../dynamics.pt
+train_every: 0
+train_steps: 0
+lr: 0.0
+model:
+  _target_: physdreamer.dynamics.learned.load_frozen_dynamics
+  checkpoint: ${..checkpoint}
+  robot: ${robot.name}

@@ -1,0 +1,11 @@
+# A dynamics RSSM learned online, on its own slower schedule (paper §3).
+name: learned
+checkpoint: null
+train_every: 10    # world-model updates between two dynamics sessions
+train_steps: 50    # dynamics updates per session
+lr: 2.0e-4
+model:
+  _target_: physdreamer.dynamics.learned.LearnedDynamics
+  stoch: 5
+  deter: 50
+  hidden: 50

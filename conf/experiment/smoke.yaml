@@ -1,0 +1,33 @@
+# @package _global_
+# Every part exercised in a minute or two: tiny networks, few steps. Not for results.
+agent:
+  model:
+    env_stoch: 4
+    env_deter: 16
+    env_hidden: 16
+    cnn_depth: 4
+    horizon: 5
+robot:
+  n_beams: 64
+dynamics:
+  train_every: 2
+  train_steps: 2
+train:
+  env_steps: 400
+  prefill_episodes: 1
+  updates_per_episode: 4
+  batch_size: 4
+  seq_len: 10
+  eval_every_episodes: 1
+  checkpoint_every_updates: 2
+eval:
+  episodes: 1
+  max_steps: 100
+  warmup: 10
+pretrain:
+  env_steps: 300
+  updates: 5
+  batch_size: 4
+  seq_len: 10
+transfer:
+  updates: 5

@@ -1,0 +1,1 @@
+backend: csv     # metrics.csv in the run folder

@@ -1,0 +1,4 @@
+name: nominal
+damping_scale: 1.0
+current_speed: 0.0
+current_direction: null  # null: drawn per episode from the env's seeded RNG

@@ -1,0 +1,134 @@
+"""2D laser scanner: rays cast in numpy against the shore segments (DESIGN §3 "Sensors").
+
+Segments have radius 0. Per-call work is kept small by a grid cache: for every cell of a grid
+over the segments' bounding box, the segments that any point of that cell can see within
+``max_range`` are stored contiguously, so a scan is a handful of (beams × candidates) array ops.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Exact distance from each point to the nearest of the segments.
+
+    points (M, 2), segments (S, 2, 2) as (start, end) → (M,) float64.
+    """
+    start = segments[:, 0]
+    return _point_segment_distances(points, start, segments[:, 1] - start).min(axis=1)
+
+
+def _point_segment_distances(points: np.ndarray, start: np.ndarray, edge: np.ndarray) -> np.ndarray:
+    """points (M, 2), segments as start (S, 2) + edge (S, 2) → (M, S) point-segment distances."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    length2 = np.maximum(np.einsum("sk,sk->s", edge, edge), 1e-300)
+    rel = points[:, None, :] - start[None, :, :]  # (M, S, 2)
+    along = np.clip(np.einsum("msk,sk->ms", rel, edge) / length2, 0.0, 1.0)
+    gap = rel - along[..., None] * edge[None, :, :]
+    return np.sqrt(np.einsum("msk,msk->ms", gap, gap))
+
+
+class _CellCandidates:
+    """Segments stored as contiguous coordinate arrays: start (ax, ay), edge (ex, ey), (S,)."""
+
+    __slots__ = ("ax", "ay", "ex", "ey", "start", "edge")
+
+    def __init__(self, start: np.ndarray, edge: np.ndarray) -> None:
+        self.start = np.ascontiguousarray(start)
+        self.edge = np.ascontiguousarray(edge)
+        self.ax, self.ay = self.start[:, 0].copy(), self.start[:, 1].copy()
+        self.ex, self.ey = self.edge[:, 0].copy(), self.edge[:, 1].copy()
+
+
+class Lidar:
+    """A planar laser scanner against fixed segments (the shoreline).
+
+    ``angles`` (n_beams,) are the beam angles in the body frame: 0 = forward (+x), positive to
+    the left, spread evenly over ``fov`` centred forward. ``scan`` returns ranges clipped to
+    [min_range, max_range]; a beam with no return within max_range reads max_range.
+    """
+
+    def __init__(
+        self,
+        segments: np.ndarray,
+        n_beams: int = 256,
+        fov: float = np.deg2rad(255.0),
+        min_range: float = 0.3,
+        max_range: float = 20.0,
+        cell_size: float = 5.0,
+    ) -> None:
+        segments = np.asarray(segments, dtype=np.float64)
+        if segments.ndim != 3 or segments.shape[1:] != (2, 2) or len(segments) == 0:
+            raise ValueError(f"segments must have shape (S, 2, 2), got {segments.shape}")
+        if not 0.0 <= min_range < max_range:
+            raise ValueError(f"need 0 <= min_range < max_range, got {min_range}, {max_range}")
+        if n_beams < 1 or not 0.0 < fov <= 2.0 * np.pi or cell_size <= 0.0:
+            raise ValueError(f"bad n_beams={n_beams}, fov={fov} or cell_size={cell_size}")
+        self.n_beams = n_beams
+        self.fov = float(fov)
+        self.min_range = float(min_range)
+        self.max_range = float(max_range)
+        self.cell_size = float(cell_size)
+        self.angles = np.linspace(-fov / 2.0, fov / 2.0, n_beams)
+        self._cos = np.cos(self.angles)
+        self._sin = np.sin(self.angles)
+        self._all = _CellCandidates(segments[:, 0], segments[:, 1] - segments[:, 0])
+        self._origin = segments.reshape(-1, 2).min(axis=0)
+        extent = segments.reshape(-1, 2).max(axis=0) - self._origin
+        self._shape = tuple(int(n) for n in np.floor(extent / cell_size).astype(int) + 1)
+        self._cells = self._build_cells()
+
+    def _build_cells(self) -> list[_CellCandidates]:
+        """For each cell (row-major over (ix, iy)), the segments within reach of any point in it.
+
+        A point in a cell is at most half a diagonal from the cell centre, so every segment that
+        point can see within max_range lies within max_range + half-diagonal of the centre.
+        """
+        nx, ny = self._shape
+        ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+        centres = self._origin + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * self.cell_size
+        reach = self.max_range + self.cell_size * np.sqrt(0.5)
+        start, edge = self._all.start, self._all.edge
+        near = _point_segment_distances(centres, start, edge) <= reach  # (cells, S)
+        return [_CellCandidates(start[row], edge[row]) for row in near]
+
+    def _candidates(self, x: float, y: float) -> tuple[_CellCandidates, bool]:
+        """The cached segments for the cell holding (x, y) and whether they are a cell's subset."""
+        ix = int(np.floor((x - self._origin[0]) / self.cell_size))
+        iy = int(np.floor((y - self._origin[1]) / self.cell_size))
+        if 0 <= ix < self._shape[0] and 0 <= iy < self._shape[1]:
+            return self._cells[ix * self._shape[1] + iy], True
+        return self._all, False
+
+    def scan(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Ranges of all beams from pose (x, y, yaw) → (n_beams,) float32."""
+        seg, _ = self._candidates(x, y)
+        if len(seg.ax) == 0:
+            return np.full(self.n_beams, self.max_range, dtype=np.float32)
+        cy, sy = np.cos(yaw), np.sin(yaw)
+        dx = (self._cos * cy - self._sin * sy)[:, None]  # (B, 1) beam directions, world frame
+        dy = (self._sin * cy + self._cos * sy)[:, None]
+        wx, wy = seg.ax - x, seg.ay - y  # (S,) origin → segment start
+        # ray o + t d meets segment a + s e where t = (w × e) / (d × e), s = (w × d) / (d × e)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / (dx * seg.ey - dy * seg.ex)
+            t = (wx * seg.ey - wy * seg.ex) * inv
+            s = (wx * dy - wy * dx) * inv
+        hit = (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
+        ranges = np.where(hit, t, np.inf).min(axis=1)
+        return np.clip(ranges, self.min_range, self.max_range).astype(np.float32)
+
+    def distance(self, x: float, y: float) -> float:
+        """Exact distance from (x, y) to the nearest segment.
+
+        The cell cache holds every segment within max_range of any point of the cell, so a
+        cached nearest distance <= max_range is exact; otherwise all segments are searched.
+        """
+        seg, cached = self._candidates(x, y)
+        point = np.array([x, y], dtype=np.float64)
+        if cached and len(seg.ax):
+            d = _point_segment_distances(point, seg.start, seg.edge).min()
+            if d <= self.max_range:
+                return float(d)
+        return float(_point_segment_distances(point, self._all.start, self._all.edge).min())

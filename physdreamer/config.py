@@ -1,0 +1,224 @@
+"""Typed schemas of the Hydra config (DESIGN §8), registered in the ConfigStore.
+
+``conf/config.yaml`` lists ``physdreamer_schema`` first in its defaults, so every YAML value is
+merged into these dataclasses: a typo'd key or a wrong type fails at start, naming it. The
+``model`` nodes carry ``_target_`` and are built with ``hydra.utils.instantiate``; their keys are
+checked by the constructor they target when ``validate`` instantiates nothing but inspects them.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from hydra.utils import get_method
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+
+class Mode(str, Enum):
+    train = "train"
+    eval = "eval"
+    pretrain_dynamics = "pretrain_dynamics"
+    transfer = "transfer"
+
+
+class LoggerBackend(str, Enum):
+    csv = "csv"
+    wandb = "wandb"
+    none = "none"
+
+
+class CollectorBackend(str, Enum):
+    direct = "direct"
+    process = "process"
+    ray = "ray"
+
+
+@dataclass
+class RobotConf:
+    name: str = MISSING
+    env_id: str = MISSING
+    n_beams: int = 256
+    target_speed: float = MISSING
+
+
+@dataclass
+class PerturbationConf:
+    name: str = MISSING
+    damping_scale: float = 1.0
+    current_speed: float = 0.0
+    current_direction: float | None = None
+    proprio_noise: float = 0.0
+    laser_noise: float = 0.0
+    laser_dropout: float = 0.0
+
+
+@dataclass
+class AgentConf:
+    name: str = MISSING
+    uses_dynamics: bool = MISSING
+    model: Any = MISSING  # {_target_: ..., kwargs of the agent class}
+
+
+@dataclass
+class DynamicsConf:
+    name: str = MISSING
+    checkpoint: str | None = None
+    train_every: int = 0  # learned only: world-model updates between dynamics sessions
+    train_steps: int = 0  # learned only: dynamics updates per session
+    lr: float = 0.0
+    model: Any = MISSING
+
+
+@dataclass
+class TransferConf:
+    name: str = "none"
+    source_robot: str | None = None
+    source_run: str | None = None
+    online_run: str | None = None
+    updates: int = 0
+
+
+@dataclass
+class LoggerConf:
+    backend: LoggerBackend = LoggerBackend.csv
+    project: str = "physdreamer"
+    mode: str = "offline"
+
+
+@dataclass
+class TrainConf:
+    env_steps: int = 50_000  # total environment steps, prefill included
+    prefill_episodes: int = 5  # random-policy episodes before the first update
+    updates_per_episode: int = 100  # train ratio: updates per 500 collected steps (paper: 100)
+    batch_size: int = 16
+    seq_len: int = 50
+    replay_capacity: int = 1_000_000
+    eval_every_episodes: int = 5
+    checkpoint_every_updates: int = 100
+    plots: bool = True
+
+
+@dataclass
+class LearnerConf:
+    model_lr: float = 6e-4
+    actor_lr: float = 8e-5
+    value_lr: float = 8e-5
+    grad_clip: float = 100.0
+
+
+@dataclass
+class CollectorConf:
+    num_envs: int = 1  # simulators batched in one process (SerialEnv)
+    backend: CollectorBackend = CollectorBackend.direct
+    num_collectors: int = 1  # workers for backend=process|ray
+
+
+@dataclass
+class EvalConf:
+    episodes: int = 5
+    warmup: int = 50  # steps of each episode left out of the statistics (DESIGN §7)
+    lake: str = "evaluation"
+    max_steps: int = 500
+
+
+@dataclass
+class PretrainConf:
+    policy: str = "scripted"  # scripted | random
+    env_steps: int = 20_000
+    updates: int = 3_000
+    batch_size: int = 16
+    seq_len: int = 50
+
+
+@dataclass
+class Config:
+    mode: Mode = Mode.train
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda
+    threads: int = 2  # torch intra-op threads
+    progress: bool | None = None  # tqdm bar; None = only when stdout is a TTY
+    resume: str | None = None  # a run folder to continue (train mode)
+    run_dir: str | None = None  # eval mode: the run folder to evaluate
+    robot: RobotConf = field(default_factory=RobotConf)
+    perturbation: PerturbationConf = field(default_factory=PerturbationConf)
+    agent: AgentConf = field(default_factory=AgentConf)
+    dynamics: DynamicsConf = field(default_factory=DynamicsConf)
+    transfer: TransferConf = field(default_factory=TransferConf)
+    logger: LoggerConf = field(default_factory=LoggerConf)
+    train: TrainConf = field(default_factory=TrainConf)
+    learner: LearnerConf = field(default_factory=LearnerConf)
+    collector: CollectorConf = field(default_factory=CollectorConf)
+    eval: EvalConf = field(default_factory=EvalConf)
+    pretrain: PretrainConf = field(default_factory=PretrainConf)
+
+
+def register_configs() -> None:
+    """Put the schema in Hydra's ConfigStore (idempotent)."""
+    ConfigStore.instance().store(name="physdreamer_schema", node=Config)
+
+
+def _resume_or(resume: str | None, fresh: str) -> str:
+    return resume if resume else fresh
+
+
+OmegaConf.register_new_resolver("resume_or", _resume_or, replace=True)
+register_configs()
+
+
+def check_target_kwargs(node: DictConfig, where: str, provided: tuple[str, ...] = ()) -> None:
+    """Fail early if a ``_target_`` node names a key its callable does not accept."""
+    target = get_method(node._target_)
+    params = inspect.signature(target).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return
+    unknown = sorted(set(node.keys()) - {"_target_", *params} - set(provided))
+    if unknown:
+        raise ValueError(
+            f"{where}: unknown key(s) {unknown} for {node._target_}; "
+            f"accepted: {sorted(k for k in params if k not in ('self', *provided))}"
+        )
+
+
+_MISSING_HINTS = {
+    "dynamics.checkpoint": "dynamics=frozen needs dynamics.checkpoint=<path to dynamics.pt> "
+    "(written by mode=pretrain_dynamics)",
+    "transfer.source_run": "transfer needs transfer.source_run=<a PhysDreamer run folder on the "
+    "source robot>",
+}
+
+
+def validate(cfg: DictConfig) -> None:
+    """Checks that need the whole config; raises ValueError naming the problem."""
+    if cfg.mode == Mode.eval:
+        if not cfg.run_dir:
+            raise ValueError("mode=eval needs run_dir=<a run folder under outputs/>")
+        return  # the run folder's own config is used
+    missing = [k for k in OmegaConf.missing_keys(cfg) if not k.startswith("hydra")]
+    if missing:
+        raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
+    if cfg.mode == Mode.transfer and cfg.transfer.name == "none":
+        raise ValueError("mode=transfer needs a transfer pairing, e.g. transfer=heron_to_husky")
+    if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
+        raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
+    for key, choices in (
+        ("pretrain.policy", ("scripted", "random")),
+        ("eval.lake", ("evaluation", "random", "held_out")),
+    ):
+        if OmegaConf.select(cfg, key) not in choices:
+            raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")
+    built_in = ("dynamics", "n_beams", "action_dim")
+    check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
+    check_target_kwargs(cfg.dynamics.model, "dynamics.model")
+
+
+def run_folder_config(run_dir: str | Path) -> DictConfig:
+    """The resolved config a run folder was started with (``.hydra/config.yaml``)."""
+    path = Path(run_dir) / ".hydra" / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a physdreamer run folder: {path} does not exist")
+    return OmegaConf.load(path)

@@ -1,0 +1,152 @@
+"""Replay on TorchRL: a memmap buffer in the run folder that samples episode-respecting slices.
+
+Layout of a replay folder (all written by TorchRL's own ``dumps``)::
+
+    folder/storage/   memory-mapped tensors (the storage's scratch dir) + storage_metadata.json
+    folder/writer/    the write cursor and write count
+    folder/buffer_metadata.json, folder/prefetch.pkl   (the slice sampler itself is stateless)
+
+Data are extended as the ``torchrl.collectors.Collector`` yields them: a 1-D, time-ordered
+TensorDict with the keys of DESIGN §5 (root ``laser [256]``, ``proprio [3]``, ``action [2]``,
+``is_init``, ``done``, ``terminated``, ``truncated``; ``("next", ...)`` with the next
+observations, ``reward``, ``reward_distance``, ``reward_velocity`` and the done flags). Extend
+with ``rb.extend(batch)``; no reshaping is needed.
+
+Episode boundaries come from the end flags ``("next", "done" | "terminated" | "truncated")``,
+not from ``("collector", "traj_ids")``: a collector rebuilt after a restart counts its
+trajectories from zero again, so ids can repeat across a restart, whereas an end flag is a
+property of the stored step. The sampler also treats the write cursor of a full (circular)
+storage as an end. A restart cuts the episode that was running: :func:`reopen_replay` marks the
+last stored step as truncated so that no slice joins it to the first episode after the restart.
+
+The memmap files are written in place as data arrive, but the number of valid rows and the
+write cursor are only persisted by :func:`save_replay`; call it together with the checkpoint so
+that replay and counters describe the same moment. Rows written after the last save are
+overwritten after a restart.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer
+
+#: flags whose ``True`` at ``("next", key)`` marks the last step of an episode
+END_KEYS: tuple[tuple[str, str], ...] = (
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
+STORAGE_DIR = "storage"
+
+
+def _build_replay(
+    folder: Path, capacity: int, slice_len: int, batch_size: int, prefetch: int | None
+) -> TensorDictReplayBuffer:
+    if capacity < slice_len:
+        raise ValueError(f"capacity ({capacity}) must be >= slice_len ({slice_len})")
+    return TensorDictReplayBuffer(
+        storage=LazyMemmapStorage(capacity, scratch_dir=folder / STORAGE_DIR),
+        sampler=SliceSampler(slice_len=slice_len, end_keys=END_KEYS, strict_length=True),
+        batch_size=batch_size * slice_len,
+        prefetch=prefetch,
+    )
+
+
+def make_replay(
+    folder: str | Path,
+    capacity: int,
+    slice_len: int = 50,
+    batch_size: int = 16,
+    *,
+    prefetch: int | None = None,
+) -> TensorDictReplayBuffer:
+    """A new, empty replay stored in ``folder`` (created; must not hold a replay already).
+
+    ``rb.sample()`` returns ``batch_size`` slices of ``slice_len`` consecutive steps of one
+    episode each, flat: shape ``[batch_size * slice_len]``, slice after slice (use
+    :func:`sample_slices` for ``[batch_size, slice_len]``). The first step of every slice has
+    ``is_init = True``. Episodes shorter than ``slice_len`` are never sampled.
+    """
+    folder = Path(folder)
+    if (folder / STORAGE_DIR).exists():
+        raise FileExistsError(
+            f"{folder} already holds a replay; open it with reopen_replay({str(folder)!r})"
+        )
+    folder.mkdir(parents=True, exist_ok=True)
+    return _build_replay(folder, capacity, slice_len, batch_size, prefetch)
+
+
+def save_replay(rb: TensorDictReplayBuffer) -> Path:
+    """Persist the valid length and write cursor of a replay made here; returns its folder."""
+    folder = Path(rb.storage.scratch_dir).parent
+    rb.dumps(folder)
+    return folder
+
+
+def reopen_replay(
+    folder: str | Path,
+    capacity: int,
+    slice_len: int = 50,
+    batch_size: int = 16,
+    *,
+    prefetch: int | None = None,
+) -> TensorDictReplayBuffer:
+    """The replay saved in ``folder`` by :func:`save_replay`, ready to sample and extend.
+
+    The data stay in place (no copy); extending continues at the saved cursor. The last stored
+    step is marked truncated (the restart ended its episode). ``capacity`` must be the one the
+    replay was made with.
+    """
+    folder = Path(folder)
+    if not (folder / STORAGE_DIR / "storage_metadata.json").exists():
+        raise FileNotFoundError(f"no saved replay in {folder} (save_replay was never called)")
+    rb = _build_replay(folder, capacity, slice_len, batch_size, prefetch)
+    rb.loads(folder)
+    stored_capacity = rb.storage._storage.shape[0]
+    if stored_capacity != capacity:
+        raise ValueError(f"replay in {folder} has capacity {stored_capacity}, not {capacity}")
+    if len(rb):
+        _truncate_last_step(rb)
+    return rb
+
+
+def _truncate_last_step(rb: TensorDictReplayBuffer) -> None:
+    """Mark the most recently written step as the (truncated) end of its episode."""
+    last = (rb.writer._cursor - 1) % rb.storage.max_size
+    data = rb.storage._storage
+    for key in (("next", "truncated"), ("next", "done")):
+        if key in data.keys(include_nested=True):
+            data[key][last] = True
+
+
+def sample_slices(rb: TensorDictReplayBuffer) -> TensorDictBase:
+    """One batch from a replay made by :func:`make_replay`, as ``[batch_size, slice_len]``."""
+    return rb.sample().reshape(-1, rb.sampler.slice_len)
+
+
+def check_finite(td: TensorDictBase) -> None:
+    """Raise ``ValueError`` naming the first floating-point entry of ``td`` with NaN or ±inf.
+
+    One host sync when everything is finite (the usual case).
+    """
+    keys, values = [], []
+    for key, value in td.items(include_nested=True, leaves_only=True):
+        if isinstance(value, torch.Tensor) and value.is_floating_point():
+            keys.append(key)
+            values.append(value)
+    if not values:
+        return
+    finite = torch.stack([torch.isfinite(v).all() for v in values])
+    if bool(finite.all()):
+        return
+    first = int((~finite).nonzero()[0])
+    bad = values[first]
+    n_nan = int(torch.isnan(bad).sum())
+    n_inf = int(torch.isinf(bad).sum())
+    raise ValueError(
+        f"non-finite values in {keys[first]!r} (shape {tuple(bad.shape)}): "
+        f"{n_nan} NaN, {n_inf} inf"
+    )

@@ -1,0 +1,61 @@
+"""The simulator as a TorchRL environment: ``GymEnv`` on a registered ``ShoreFollowing`` id,
+with the reward components read from ``info`` and the agent's recurrent keys primed."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import torch
+from omegaconf import DictConfig
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import Compose, EnvBase, InitTracker, SerialEnv, Transform, TransformedEnv
+from torchrl.envs.gym_like import default_info_dict_reader
+from torchrl.envs.libs.gym import GymEnv
+
+INFO_SPEC = Composite(
+    reward_distance=Unbounded(()),
+    reward_velocity=Unbounded(()),
+    distance=Unbounded(()),
+    collision=Unbounded(()),
+    pose=Unbounded((3,)),
+    shape=(),
+)
+
+
+def env_kwargs(robot: DictConfig, perturbation: DictConfig, lake: str = "random") -> dict:
+    """Constructor kwargs of ``envs.ShoreFollowingEnv`` from the robot and perturbation groups."""
+    kwargs = {k: v for k, v in perturbation.items() if k != "name"}
+    return dict(n_beams=robot.n_beams, target_speed=robot.target_speed, lake=lake, **kwargs)
+
+
+def make_gym_env(env_id: str, kwargs: dict) -> GymEnv:
+    """One simulator wrapped by TorchRL, the reward components read from ``info``."""
+    import envs  # noqa: F401  (registers the ids; also needed in spawned workers)
+
+    env = GymEnv(env_id, **kwargs)
+    env.set_info_dict_reader(default_info_dict_reader(list(INFO_SPEC.keys()), spec=INFO_SPEC))
+    return env
+
+
+def make_env(
+    robot: DictConfig,
+    perturbation: DictConfig,
+    *,
+    lake: str = "random",
+    seed: int = 0,
+    num_envs: int = 1,
+    transforms: tuple[Transform, ...] = (),
+    device: torch.device | str = "cpu",
+    **overrides,
+) -> EnvBase:
+    """``TransformedEnv(GymEnv | SerialEnv(num_envs), InitTracker + transforms)``, seeded.
+
+    ``transforms`` usually holds the agent's ``primer()`` so its recurrent keys reset with the env;
+    ``overrides`` are further ``ShoreFollowingEnv`` kwargs (e.g. ``spawn_lateral=0.0``).
+    """
+    kwargs = env_kwargs(robot, perturbation, lake) | overrides
+    factory = partial(make_gym_env, robot.env_id, kwargs)
+    base = factory() if num_envs == 1 else SerialEnv(num_envs, factory)
+    env = TransformedEnv(base, Compose(InitTracker(), *transforms), device=device)
+    env.set_seed(seed)
+    return env

@@ -1,0 +1,74 @@
+"""Evaluation protocol (DESIGN §7): N episodes on the evaluation lake, actor mode, spawned on
+the follow line without lateral offset; statistics over every step after a warm-up."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+
+COMPONENTS = ("reward_distance", "reward_velocity", "reward")
+
+
+def rollout_episodes(
+    env: EnvBase, policy: TensorDictModuleBase, episodes: int, max_steps: int
+) -> TensorDict:
+    """``episodes`` deterministic-mode rollouts, stacked ``[episodes, max_steps]``."""
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        runs = [
+            env.rollout(max_steps, policy, break_when_any_done=False, auto_cast_to_device=True)
+            for _ in range(episodes)
+        ]
+    return torch.stack([r.reshape(-1) for r in runs]).cpu()
+
+
+def episode_arrays(rollout: TensorDict, target_distance: float = 10.0) -> dict[str, np.ndarray]:
+    """Per-step arrays ``[episodes, T]`` (pose ``[episodes, T, 3]``) of a stacked rollout."""
+    nxt = rollout["next"]
+    arrays = {k: nxt[k].squeeze(-1).numpy() for k in COMPONENTS}
+    arrays["distance"] = nxt["distance"].numpy()
+    arrays["distance_error"] = np.abs(arrays["distance"] - target_distance)
+    arrays["collision"] = nxt["collision"].numpy()
+    arrays["pose"] = nxt["pose"].numpy()
+    arrays["proprio"] = nxt["proprio"].numpy()
+    arrays["action"] = rollout["action"].numpy()
+    return arrays
+
+
+def summarize(arrays: dict[str, np.ndarray], warmup: int) -> dict[str, float]:
+    """Mean, std, q10, q90 of each reward component over steps after ``warmup``; mean |distance
+    error|, mean forward speed, collision steps."""
+    out = {}
+    for k in COMPONENTS:
+        v = arrays[k][:, warmup:].ravel()
+        out |= {
+            f"{k}_mean": v.mean(),
+            f"{k}_std": v.std(),
+            f"{k}_q10": np.quantile(v, 0.1),
+            f"{k}_q90": np.quantile(v, 0.9),
+        }
+    out["distance_error_mean"] = arrays["distance_error"][:, warmup:].mean()
+    out["forward_speed_mean"] = arrays["proprio"][:, warmup:, 0].mean()
+    out["collisions"] = arrays["collision"].sum()
+    return {k: float(v) for k, v in out.items()}
+
+
+def evaluate(
+    env: EnvBase,
+    policy: TensorDictModuleBase,
+    *,
+    episodes: int,
+    max_steps: int,
+    warmup: int,
+    save_to: str | Path | None = None,
+) -> dict[str, float]:
+    """Run the protocol; optionally save the per-step arrays as ``.npz``; return the summary."""
+    arrays = episode_arrays(rollout_episodes(env, policy, episodes, max_steps))
+    if save_to is not None:
+        Path(save_to).parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(save_to, **arrays)
+    return summarize(arrays, min(warmup, max_steps - 1))

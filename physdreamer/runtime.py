@@ -1,0 +1,57 @@
+"""Process-level helpers of long runs: graceful SIGTERM/SIGINT, progress bars, seeding."""
+
+from __future__ import annotations
+
+import random
+import signal
+import sys
+from types import FrameType
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+
+class GracefulStop:
+    """Context manager turning SIGTERM/SIGINT into a flag, so the loop can checkpoint and exit.
+
+    A second signal while stopping restores the default behaviour (a hard interrupt)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.requested:
+            signal.signal(signum, self._previous.get(signum, signal.SIG_DFL))
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            f"\n[physdreamer] {signal.Signals(signum).name}: checkpointing, then exiting",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def __enter__(self) -> GracefulStop:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def progress(total: int, desc: str, enabled: bool | None, initial: int = 0) -> tqdm:
+    """A tqdm bar; ``enabled=None`` shows it only when stdout is a TTY (not under joblib,
+    submitit or CI)."""
+    disable = not sys.stdout.isatty() if enabled is None else not enabled
+    return tqdm(
+        total=total, initial=initial, desc=desc, disable=disable, dynamic_ncols=True, unit="step"
+    )
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)

@@ -1,0 +1,188 @@
+"""Online training (paper Alg. 1): prefill → collect → update world model → [dynamics on its
+schedule] → imagine → update actor and value → evaluate → checkpoint. Resumable."""
+
+from __future__ import annotations
+
+from functools import partial
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+from torchrl.collectors import Collector
+
+from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
+from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.data import make_replay, reopen_replay, sample_slices, save_replay
+from physdreamer.environment import make_env
+from physdreamer.evaluate import evaluate
+from physdreamer.logging import MetricsLogger
+from physdreamer.plots import learning_curves, proprio_prediction
+from physdreamer.runtime import GracefulStop, progress, seed_everything
+
+EPISODE_STEPS = 500  # the registered envs' max_episode_steps
+
+
+class Run:
+    """The run folder: checkpoint, replay, metrics, eval trajectories, plots."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        self.checkpoint = self.root / "checkpoint.pt"
+        self.replay = self.root / "replay"
+        self.metrics = self.root / "metrics.csv"
+        self.evals = self.root / "eval"
+        self.plots = self.root / "plots"
+
+
+def evaluation_env(cfg: DictConfig, agent, seed: int):
+    """The evaluation condition: eval lake, no spawn offset, this run's perturbation."""
+    return make_env(
+        cfg.robot,
+        cfg.perturbation,
+        lake=cfg.eval.lake,
+        seed=seed,
+        spawn_lateral=0.0,
+        transforms=(agent.primer(),),
+    )
+
+
+def run_evaluation(cfg: DictConfig, agent, run: Run, tag: str, seed: int) -> dict[str, float]:
+    env = evaluation_env(cfg, agent, seed)
+    stats = evaluate(
+        env,
+        agent.policy(explore=False),
+        episodes=cfg.eval.episodes,
+        max_steps=cfg.eval.max_steps,
+        warmup=cfg.eval.warmup,
+        save_to=run.evals / f"{tag}.npz",
+    )
+    env.close()
+    return {f"eval/{k}": v for k, v in stats.items()}
+
+
+def final_plots(cfg: DictConfig, agent, replay, run: Run) -> None:
+    if run.metrics.exists():
+        learning_curves(run.metrics, run.plots / "learning_curves.png")
+    if agent.dynamics is not None and cfg.train.seq_len >= 10:
+        observed = min(5, cfg.train.seq_len // 2)
+        batch = sample_slices(replay)
+        with torch.no_grad():
+            predicted, truth = agent.predict_proprio(
+                batch, observed=observed, horizon=cfg.train.seq_len - observed
+            )
+        proprio_prediction(
+            batch["proprio"][0, :observed].numpy(),
+            predicted[0].numpy(),
+            truth[0].numpy(),
+            run.plots / "proprio_prediction.png",
+        )
+
+
+def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
+    """Train ``cfg.agent`` online on ``cfg.robot`` under ``cfg.perturbation``; returns the last
+    evaluation. Continues from ``run_dir/checkpoint.pt`` when there is one."""
+    run = Run(run_dir)
+    seed_everything(cfg.seed)
+    device = resolve_device(cfg.device)
+    agent = build_agent(cfg).to(device)
+    learner = build_learner(cfg, agent)
+    meta = checkpoint_meta(cfg)
+    counters = {"env_steps": 0, "episodes": 0, "metrics_rows": 0}
+    t = cfg.train
+    if run.checkpoint.exists():
+        counters = load_checkpoint(
+            run.checkpoint,
+            modules={"agent": agent},
+            optimizers={"learner": learner},
+            expected_meta=meta,
+        )["counters"]
+        replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+        print(
+            f"[physdreamer] resumed {run.root} at {counters['env_steps']} env steps, "
+            f"{learner.num_updates} updates, {len(replay)} replay steps"
+        )
+    else:
+        replay = make_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+    logger = MetricsLogger(run.root, cfg, keep_rows=counters["metrics_rows"])
+
+    def checkpoint() -> None:
+        save_replay(replay)
+        counters["metrics_rows"] = logger.rows
+        save_checkpoint(
+            run.checkpoint,
+            modules={"agent": agent},
+            optimizers={"learner": learner},
+            counters=counters,
+            meta=meta,
+        )
+
+    if counters["env_steps"] == 0:
+        logger.log(run_evaluation(cfg, agent, run, "step_000000", cfg.seed + 10_000), 0, 0)
+
+    prefill = t.prefill_episodes * EPISODE_STEPS
+    remaining = t.env_steps - counters["env_steps"]
+    env_fn = partial(
+        make_env,
+        cfg.robot,
+        cfg.perturbation,
+        seed=cfg.seed + counters["episodes"],
+        num_envs=cfg.collector.num_envs,
+        transforms=(agent.primer(),),
+    )
+    collector = Collector(
+        env_fn,
+        agent.policy(explore=True),
+        frames_per_batch=EPISODE_STEPS * cfg.collector.num_envs,
+        total_frames=max(remaining, 0),
+        init_random_frames=max(prefill - counters["env_steps"], 0),
+        backend=cfg.collector.backend.value,
+        **(
+            {"num_collectors": cfg.collector.num_collectors}
+            if cfg.collector.backend.value != "direct"
+            else {}
+        ),
+    )
+    bar = progress(t.env_steps, "train", cfg.progress, initial=counters["env_steps"])
+    last_eval: dict[str, float] = {}
+    with GracefulStop() as stop:
+        for batch in collector:
+            replay.extend(batch.reshape(-1).cpu())
+            counters["env_steps"] += batch.numel()
+            counters["episodes"] += int(batch["next", "done"].sum())
+            bar.update(batch.numel())
+            if counters["env_steps"] >= prefill:
+                n_updates = round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)
+                for _ in range(n_updates):
+                    metrics = learner.update(
+                        sample_slices(replay).to(device),
+                        dynamics_batches=lambda: sample_slices(replay).to(device),
+                    )
+                    if learner.num_updates % t.checkpoint_every_updates == 0:
+                        logger.log(
+                            {f"train/{k}": v for k, v in metrics.items()},
+                            counters["env_steps"],
+                            learner.num_updates,
+                        )
+                        checkpoint()
+                    if stop.requested:
+                        break
+                collector.update_policy_weights_()
+            if counters["episodes"] % t.eval_every_episodes == 0 or stop.requested:
+                last_eval = run_evaluation(
+                    cfg, agent, run, f"step_{counters['env_steps']:06d}", cfg.seed + 10_000
+                )
+                logger.log(last_eval, counters["env_steps"], learner.num_updates)
+            bar.set_postfix(
+                updates=learner.num_updates,
+                r_dist=last_eval.get("eval/reward_distance_mean", float("nan")),
+                r_vel=last_eval.get("eval/reward_velocity_mean", float("nan")),
+            )
+            checkpoint()
+            if stop.requested:
+                break
+    collector.shutdown()
+    bar.close()
+    logger.close()
+    if t.plots:
+        final_plots(cfg, agent, replay, run)
+    return last_eval

@@ -1,0 +1,145 @@
+"""Replay: slices stay inside one episode, the folder round-trips, check_finite names the key."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from physdreamer.data import (
+    check_finite,
+    make_replay,
+    reopen_replay,
+    sample_slices,
+    save_replay,
+)
+
+SLICE, BATCH = 50, 16
+
+
+def episode_steps(
+    episode: int, length: int, *, first_step: int = 0, ends: bool = True
+) -> TensorDict:
+    """``length`` steps of episode ``episode`` with the real keys and shapes (DESIGN §5);
+    ``episode``/``step`` are test-only markers. ``ends``: the last step ends the episode."""
+    flag = torch.zeros(length, 1, dtype=torch.bool)
+    last = flag.clone()
+    last[-1] = ends
+    step = torch.arange(first_step, first_step + length)
+    return TensorDict(
+        {
+            "laser": torch.rand(length, 256) * 20,
+            "proprio": torch.randn(length, 3),
+            "action": torch.rand(length, 2) * 2 - 1,
+            "is_init": (step == 0).unsqueeze(-1),
+            "done": flag.clone(),
+            "terminated": flag.clone(),
+            "truncated": flag.clone(),
+            "episode": torch.full((length,), episode),
+            "step": step,
+            "next": {
+                "laser": torch.rand(length, 256) * 20,
+                "proprio": torch.randn(length, 3),
+                "reward": torch.randn(length, 1),
+                "reward_distance": torch.randn(length, 1),
+                "reward_velocity": torch.randn(length, 1),
+                "done": last.clone(),
+                "terminated": flag.clone(),
+                "truncated": last.clone(),
+            },
+        },
+        batch_size=[length],
+    )
+
+
+def assert_slices_within_episodes(batch: TensorDict) -> None:
+    assert batch.shape == (BATCH, SLICE)
+    episode, step = batch["episode"], batch["step"]
+    assert (episode == episode[:, :1]).all(), "a slice crosses an episode boundary"
+    assert (step.diff(dim=1) == 1).all(), "a slice skips or repeats steps"
+    assert batch["is_init"][:, 0].all()
+    assert not batch["is_init"][:, 1:].any()
+
+
+def test_slices_never_cross_episodes(tmp_path):
+    rb = make_replay(tmp_path / "replay", capacity=2000, slice_len=SLICE, batch_size=BATCH)
+    lengths = [120, 30, 200, 51, 77, 49, 300]  # 30 and 49 are too short to be sampled
+    for episode, length in enumerate(lengths):
+        rb.extend(episode_steps(episode, length))
+    seen = set()
+    for _ in range(30):
+        batch = sample_slices(rb)
+        assert_slices_within_episodes(batch)
+        seen.update(batch["episode"][:, 0].tolist())
+    assert seen == {0, 2, 3, 4, 6}
+
+
+def test_slices_respect_the_cursor_of_a_full_buffer(tmp_path):
+    rb = make_replay(tmp_path / "replay", capacity=300, slice_len=SLICE, batch_size=BATCH)
+    for episode, length in enumerate([150, 150, 110]):  # the third overwrites the first
+        rb.extend(episode_steps(episode, length))
+    assert len(rb) == 300
+    for _ in range(30):
+        assert_slices_within_episodes(sample_slices(rb))
+
+
+def test_make_replay_refuses_a_folder_with_a_replay(tmp_path):
+    rb = make_replay(tmp_path, capacity=500)
+    rb.extend(episode_steps(0, 100))
+    with pytest.raises(FileExistsError, match="reopen_replay"):
+        make_replay(tmp_path, capacity=500)
+
+
+def test_reopen_without_save_fails(tmp_path):
+    with pytest.raises(FileNotFoundError, match="save_replay"):
+        reopen_replay(tmp_path, capacity=500)
+
+
+def test_round_trip_through_the_folder(tmp_path):
+    folder = tmp_path / "replay"
+    rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    rb.extend(episode_steps(0, 200))
+    rb.extend(episode_steps(1, 80, ends=False))  # a run killed mid-episode
+    assert save_replay(rb) == folder
+    before = rb.storage[:280].clone()
+    del rb
+
+    reopened = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    assert len(reopened) == 280
+    stored = reopened.storage[:280]
+    for key in ("laser", "proprio", "action", ("next", "reward"), "episode"):
+        assert torch.equal(stored[key], before[key]), key
+    assert stored["next", "truncated"][-1].item(), "the interrupted episode must end"
+    assert_slices_within_episodes(sample_slices(reopened))
+
+    reopened.extend(episode_steps(2, 120))  # new episode after the restart
+    assert len(reopened) == 400
+    assert torch.equal(reopened.storage[:280]["laser"], before["laser"]), "data overwritten"
+    assert torch.equal(reopened.storage[280:400]["episode"], torch.full((120,), 2))
+    for _ in range(30):
+        assert_slices_within_episodes(sample_slices(reopened))
+
+    save_replay(reopened)
+    again = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    assert len(again) == 400
+    assert torch.equal(again.storage[280:400]["episode"], torch.full((120,), 2))
+
+
+def test_reopen_with_another_capacity_fails(tmp_path):
+    rb = make_replay(tmp_path, capacity=500)
+    rb.extend(episode_steps(0, 100))
+    save_replay(rb)
+    with pytest.raises(ValueError, match="capacity 500"):
+        reopen_replay(tmp_path, capacity=600)
+
+
+def test_check_finite_names_the_key():
+    batch = episode_steps(0, 60)
+    check_finite(batch)
+    batch["next", "reward"][7] = float("nan")
+    with pytest.raises(ValueError, match=r"'next', 'reward'.*1 NaN, 0 inf"):
+        check_finite(batch)
+    batch = episode_steps(0, 60)
+    batch["laser"][3, 5] = float("inf")
+    with pytest.raises(ValueError, match=r"'laser'.*0 NaN, 1 inf"):
+        check_finite(batch)
