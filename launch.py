@@ -1,0 +1,33 @@
+"""The one entry point: ``python launch.py [group=option ...] [key=value ...]`` (DESIGN §1).
+
+Validates the composed config, then dispatches on ``mode``: train (default), eval,
+pretrain_dynamics, transfer. Each run writes into its own Hydra run folder under ``outputs/``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from physdreamer import config as schema  # registers the schema and resolvers
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        schema.validate(cfg)
+    except ValueError as error:
+        sys.exit(f"config error: {error}")
+    torch.set_num_threads(cfg.threads)
+    run_dir = HydraConfig.get().runtime.output_dir
+    from physdreamer import modes
+
+    modes.MODES[cfg.mode.value](cfg, run_dir)
+
+
+if __name__ == "__main__":
+    main()

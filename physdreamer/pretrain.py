@@ -1,0 +1,82 @@
+"""``mode=pretrain_dynamics``: collect a robot's data with any policy (scripted or random) and
+learn its dynamics RSSM alone; writes ``dynamics.pt`` for ``dynamics=frozen``."""
+
+from __future__ import annotations
+
+from functools import partial
+from pathlib import Path
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+from torchrl.collectors import Collector
+
+from physdreamer.data import make_replay, sample_slices, save_replay
+from physdreamer.dynamics.base import predict_proprio
+from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
+from physdreamer.environment import make_env, scripted_policy
+from physdreamer.learner import pretrain_dynamics
+from physdreamer.logging import MetricsLogger
+from physdreamer.plots import learning_curves, proprio_prediction
+from physdreamer.runtime import progress, seed_everything
+
+
+def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len: int):
+    """A replay of ``steps`` env steps of the ``pretrain.policy`` on ``cfg.robot``."""
+    replay = make_replay(folder, max(steps, seq_len), seq_len, batch_size)
+    policy = scripted_policy(cfg.robot.name) if cfg.pretrain.policy == "scripted" else None
+    env_fn = partial(make_env, cfg.robot, cfg.perturbation, seed=cfg.seed)
+    collector = Collector(env_fn, policy, frames_per_batch=500, total_frames=steps)
+    bar = progress(steps, f"collect ({cfg.pretrain.policy})", cfg.progress)
+    for batch in collector:
+        replay.extend(batch.reshape(-1))
+        bar.update(batch.numel())
+    collector.shutdown()
+    bar.close()
+    save_replay(replay)
+    return replay
+
+
+def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
+    """Collect, fit the learned dynamics, save ``run_dir/dynamics.pt`` and a Fig. 2 plot."""
+    if cfg.dynamics.name != "learned":
+        raise ValueError(
+            "mode=pretrain_dynamics trains a learned dynamics model, "
+            f"not dynamics={cfg.dynamics.name}"
+        )
+    run_dir = Path(run_dir)
+    seed_everything(cfg.seed)
+    p = cfg.pretrain
+    replay = collect(cfg, run_dir / "replay", p.env_steps, p.batch_size, p.seq_len)
+    dynamics: LearnedDynamics = instantiate(cfg.dynamics.model)
+    history = pretrain_dynamics(
+        dynamics,
+        lambda: sample_slices(replay),
+        steps=p.updates,
+        lr=cfg.dynamics.lr,
+        grad_clip=cfg.learner.grad_clip,
+        progress=cfg.progress is not False,
+    )
+    logger = MetricsLogger(run_dir, cfg)
+    for i, metrics in enumerate(history, start=1):
+        logger.log({f"train/{k}": v for k, v in metrics.items()}, p.env_steps, i)
+    logger.close()
+    path = run_dir / "dynamics.pt"
+    save_dynamics(dynamics, path, robot=cfg.robot.name)
+    batch = sample_slices(replay)
+    observed = min(5, p.seq_len // 2)
+    with torch.no_grad():
+        horizon = p.seq_len - observed
+        predicted = predict_proprio(dynamics, batch["proprio"], batch["action"], observed, horizon)
+    truth = batch["proprio"][:, observed:]
+    error = (predicted - truth).abs().mean().item()
+    if logger.enabled:
+        learning_curves(logger.path, run_dir / "plots" / "learning_curves.png")
+    proprio_prediction(
+        batch["proprio"][0, :observed].numpy(),
+        predicted[0].numpy(),
+        truth[0].numpy(),
+        run_dir / "plots" / "proprio_prediction.png",
+    )
+    print(f"[physdreamer] wrote {path} (open-loop x error {error:.3f}, {p.updates} updates)")
+    return path

@@ -1,0 +1,115 @@
+"""``mode=transfer`` (paper §3 "Environment Transfer", DESIGN §6): robot B's environment model
+and replay, robot A's dynamics in imagination; reward (if it reads S_dyn), actor and value are
+trained offline, the simulator is never touched; then robot A is evaluated in the simulator."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+
+from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
+from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.config import run_folder_config
+from physdreamer.data import reopen_replay, sample_slices
+from physdreamer.dynamics.base import DynamicsModel
+from physdreamer.logging import MetricsLogger
+from physdreamer.plots import learning_curves, reward_boxplot, trajectories
+from physdreamer.runtime import GracefulStop, progress, seed_everything
+from physdreamer.train import Run, run_evaluation
+
+
+def environment_state(source: nn.Module, target: nn.Module, keep_reward: bool) -> dict:
+    """The entries of ``source``'s state dict that form its environment model: everything but
+    the dynamics slot, the actor, the value and (unless ``keep_reward``) the reward head."""
+    excluded = [name for name, m in target.named_modules() if isinstance(m, DynamicsModel)]
+    excluded += ["actor", "value"] + ([] if keep_reward else [target.reward_head_name])
+    return {
+        key: value
+        for key, value in source.state_dict().items()
+        if not any(key == p or key.startswith(p + ".") for p in excluded)
+    }
+
+
+def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
+    """Robot B's finished run: its config, its agent (weights loaded) and its folder."""
+    source = Run(cfg.transfer.source_run)
+    source_cfg = run_folder_config(source.root)
+    if source_cfg.agent.name != "physdreamer":
+        raise ValueError(
+            f"transfer needs a PhysDreamer source run, {source.root} "
+            f"is agent={source_cfg.agent.name}"
+        )
+    if source_cfg.robot.name != cfg.transfer.source_robot:
+        raise ValueError(
+            f"transfer={cfg.transfer.name} expects a {cfg.transfer.source_robot} source run, "
+            f"{source.root} is robot={source_cfg.robot.name}"
+        )
+    if not (source.replay / "storage" / "storage_metadata.json").exists():
+        raise FileNotFoundError(f"source run {source.root} has no replay in {source.replay}")
+    agent = build_agent(source_cfg)
+    load_checkpoint(source.checkpoint, modules={"agent": agent}, restore_rng=False)
+    return source_cfg, agent, source
+
+
+def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
+    """Train robot A's behaviour offline in robot B's environment model; evaluate on A."""
+    run = Run(run_dir)
+    seed_everything(cfg.seed)
+    source_cfg, source_agent, source = load_source(cfg)
+    # robot A's agent: B's architecture (same env-model sizes), A's dynamics slot
+    target_cfg = OmegaConf.merge(source_cfg, {"robot": cfg.robot, "dynamics": cfg.dynamics})
+    agent = build_agent(target_cfg).to(resolve_device(cfg.device))
+    keep_reward = target_cfg.agent.model.reward_input == "env_and_x"
+    missing = agent.load_state_dict(
+        environment_state(source_agent, agent, keep_reward), strict=False
+    ).unexpected_keys
+    if missing:
+        raise ValueError(f"source environment model does not fit the target agent: {missing}")
+    learner = build_learner(target_cfg, agent, train_env_model=False, train_reward=not keep_reward)
+    t = source_cfg.train
+    replay = reopen_replay(source.replay, t.replay_capacity, t.seq_len, t.batch_size)
+    logger = MetricsLogger(run.root, cfg)
+    meta = checkpoint_meta(target_cfg) | {"transfer": cfg.transfer.name}
+    log_every = max(1, cfg.transfer.updates // 50)
+    bar = progress(cfg.transfer.updates, "transfer (offline)", cfg.progress)
+    with GracefulStop() as stop:
+        while learner.num_updates < cfg.transfer.updates and not stop.requested:
+            metrics = learner.update(sample_slices(replay))
+            bar.update(1)
+            if learner.num_updates % log_every == 0:
+                logger.log({f"train/{k}": v for k, v in metrics.items()}, 0, learner.num_updates)
+    bar.close()
+    save_checkpoint(
+        run.checkpoint,
+        modules={"agent": agent},
+        optimizers={"learner": learner},
+        counters={"updates": learner.num_updates},
+        meta=meta,
+    )
+    stats = run_evaluation(cfg, agent, run, "transfer", cfg.seed + 10_000)
+    logger.log(stats, 0, learner.num_updates)
+    logger.close()
+    transfer_figures(cfg, run)
+    return stats
+
+
+def transfer_figures(cfg: DictConfig, run: Run) -> None:
+    """Fig. 5: box plot against an online run of robot A (if named) and hairpin trajectories."""
+    import envs
+
+    if run.metrics.exists():
+        learning_curves(run.metrics, run.plots / "learning_curves.png")
+    conditions = {"offline transfer (ours)": dict(np.load(run.evals / "transfer.npz"))}
+    if cfg.transfer.online_run:
+        online = Run(cfg.transfer.online_run)
+        latest = sorted(online.evals.glob("step_*.npz"))
+        if not latest:
+            raise FileNotFoundError(f"online run {online.root} has no evaluation in {online.evals}")
+        conditions["online"] = dict(np.load(latest[-1]))
+    reward_boxplot(conditions, run.plots / "transfer_boxplot.png", warmup=cfg.eval.warmup)
+    lake = envs.evaluation_lake()
+    poses = {label: arrays["pose"] for label, arrays in conditions.items()}
+    trajectories(poses, lake.shore, lake.follow_line, run.plots / "transfer_trajectories.png")
