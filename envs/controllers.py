@@ -35,6 +35,7 @@ class ControllerGains:
     front_margin: float = math.radians(40)  # beams up to this angle past the bow (shore side)
 
 
+MIN_DRIFT_SPEED = 0.5  # m/s, forward speed below which the drift angle atan2(v, u) is damped
 HERON_GAINS = ControllerGains()
 HUSKY_GAINS = ControllerGains(speed_feedforward=0.8, speed_p=0.3, speed_i=0.2, yaw_rate_p=0.2)
 
@@ -76,12 +77,13 @@ class ShoreFollowingController:
         """Clear the speed integrator."""
         self._speed_integral = 0.0
 
-    def yaw_rate_command(self, laser: np.ndarray) -> float:
-        """ω* (rad/s, positive = away from the shore) from the nearest shore-side return."""
+    def yaw_rate_command(self, laser: np.ndarray, drift: float = 0.0) -> float:
+        """ω* (rad/s, positive = away from the shore) from the nearest shore-side return;
+        ``drift`` = atan2(v, u) (mirrored) turns the heading error into a course error."""
         g = self.gains
         ranges = laser[self._shore_beams]
         nearest = int(np.argmin(ranges))
-        towards_shore = self._shore_bearings[nearest] + math.pi / 2
+        towards_shore = self._shore_bearings[nearest] + math.pi / 2 - drift
         wanted = min(max(g.distance * (ranges[nearest] - self.target_distance), -g.max_heading),
                      g.max_heading)
         return min(max(g.heading * (towards_shore - wanted), -g.max_yaw_rate), g.max_yaw_rate)
@@ -96,8 +98,9 @@ class ShoreFollowingController:
 
     def act(self, laser: np.ndarray, proprio: np.ndarray) -> np.ndarray:
         """The action (2,) float32 for one observation."""
-        u, _, r = (float(x) for x in proprio)
-        yaw_rate = self._mirror * self.yaw_rate_command(np.asarray(laser))  # world sign, left +
+        u, v, r = (float(x) for x in proprio)
+        drift = self._mirror * math.atan2(v, max(u, MIN_DRIFT_SPEED))
+        yaw_rate = self._mirror * self.yaw_rate_command(np.asarray(laser), drift)  # left +
         forward = self.speed_command(u)
         turn = self.gains.yaw_rate_p * (yaw_rate - r)
         if self.robot == "heron":

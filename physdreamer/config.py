@@ -67,7 +67,7 @@ class AgentConf:
 @dataclass
 class DynamicsConf:
     name: str = MISSING
-    checkpoint: str | None = None
+    checkpoint: str | None = MISSING  # each option sets it (null, or ??? for frozen)
     train_every: int = 0  # learned only: world-model updates between dynamics sessions
     train_steps: int = 0  # learned only: dynamics updates per session
     lr: float = 0.0
@@ -78,7 +78,7 @@ class DynamicsConf:
 class TransferConf:
     name: str = "none"
     source_robot: str | None = None
-    source_run: str | None = None
+    source_run: str | None = MISSING  # each option sets it (null, or ??? for a pairing)
     online_run: str | None = None
     updates: int = 0
 
@@ -192,13 +192,26 @@ _MISSING_HINTS = {
 }
 
 
+def _missing_keys(node: DictConfig, prefix: str = ""):
+    """Dotted keys whose value is ``???``, without resolving interpolations."""
+    for key in node.keys():
+        if OmegaConf.is_missing(node, key):
+            yield f"{prefix}{key}"
+        else:
+            child = node._get_node(key)
+            if isinstance(child, DictConfig) and not child._is_interpolation():
+                yield from _missing_keys(child, f"{prefix}{key}.")
+
+
 def validate(cfg: DictConfig) -> None:
     """Checks that need the whole config; raises ValueError naming the problem."""
     if cfg.mode == Mode.eval:
         if not cfg.run_dir:
             raise ValueError("mode=eval needs run_dir=<a run folder under outputs/>")
         return  # the run folder's own config is used
-    missing = [k for k in OmegaConf.missing_keys(cfg) if not k.startswith("hydra")]
+    missing = [
+        k for k in _missing_keys(cfg) if cfg.agent.uses_dynamics or k != "dynamics.checkpoint"
+    ]
     if missing:
         raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
     if cfg.mode == Mode.transfer and cfg.transfer.name == "none":
@@ -213,7 +226,8 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")
     built_in = ("dynamics", "n_beams", "action_dim")
     check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
-    check_target_kwargs(cfg.dynamics.model, "dynamics.model")
+    if cfg.agent.uses_dynamics:
+        check_target_kwargs(cfg.dynamics.model, "dynamics.model")
 
 
 def run_folder_config(run_dir: str | Path) -> DictConfig:

@@ -5,8 +5,11 @@ from __future__ import annotations
 
 from functools import partial
 
+import numpy as np
 import torch
 from omegaconf import DictConfig
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, InitTracker, SerialEnv, Transform, TransformedEnv
 from torchrl.envs.gym_like import default_info_dict_reader
@@ -59,3 +62,45 @@ def make_env(
     env = TransformedEnv(base, Compose(InitTracker(), *transforms), device=device)
     env.set_seed(seed)
     return env
+
+
+class ScriptedPolicy(TensorDictModuleBase):
+    """The simulator's scripted shore-following controller as a TorchRL policy: reads
+    ``laser``, ``proprio`` and ``is_init`` (resets its integrator), writes ``action``.
+    A reference line in plots and a data-collection policy for dynamics pretraining."""
+
+    in_keys = ["laser", "proprio", "is_init"]
+    out_keys = ["action"]
+
+    def __init__(self, robot: str, angles: np.ndarray, target_speed: float | None = None):
+        super().__init__()
+        from envs.controllers import ShoreFollowingController
+
+        self._make = partial(ShoreFollowingController, robot, angles, target_speed=target_speed)
+        self._controllers: list = []
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        laser = td["laser"].reshape(-1, td["laser"].shape[-1]).cpu().numpy()
+        proprio = td["proprio"].reshape(-1, 3).cpu().numpy()
+        is_init = td["is_init"].reshape(-1).cpu().numpy()
+        while len(self._controllers) < len(laser):
+            self._controllers.append(self._make())
+        actions = np.empty((len(laser), 2), dtype=np.float32)
+        for i, controller in enumerate(self._controllers[: len(laser)]):
+            if is_init[i]:
+                controller.reset()
+            actions[i] = controller.act(laser[i], proprio[i])
+        td["action"] = torch.from_numpy(actions).reshape(*td.batch_size, 2).to(td.device)
+        return td
+
+
+def scripted_policy(robot: DictConfig) -> ScriptedPolicy:
+    """The scripted controller of ``robot`` (its beam layout from the simulator itself)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    probe = gym.make(robot.env_id, n_beams=robot.n_beams)
+    angles = probe.unwrapped.lidar.angles
+    probe.close()
+    return ScriptedPolicy(robot.name, angles, target_speed=robot.target_speed)

@@ -24,7 +24,7 @@ from physdreamer.runtime import progress, seed_everything
 def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len: int):
     """A replay of ``steps`` env steps of the ``pretrain.policy`` on ``cfg.robot``."""
     replay = make_replay(folder, max(steps, seq_len), seq_len, batch_size)
-    policy = scripted_policy(cfg.robot.name) if cfg.pretrain.policy == "scripted" else None
+    policy = scripted_policy(cfg.robot) if cfg.pretrain.policy == "scripted" else None
     env_fn = partial(make_env, cfg.robot, cfg.perturbation, seed=cfg.seed)
     collector = Collector(env_fn, policy, frames_per_batch=500, total_frames=steps)
     bar = progress(steps, f"collect ({cfg.pretrain.policy})", cfg.progress)

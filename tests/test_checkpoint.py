@@ -1,4 +1,4 @@
-"""Checkpoints: exact round trip (weights, optimizer, counters, RNG), atomic writes, clear errors."""
+"""Checkpoints: exact round trip (weights, optimizer, counters, RNG), atomic write, errors."""
 
 from __future__ import annotations
 

@@ -1,0 +1,315 @@
+"""Lakes for shore following (DESIGN §3 "Lakes"): a shoreline polygon and the line to follow.
+
+Conventions: the shore is a closed counter-clockwise polygon (water on its left, land on its
+right), ~1 m segments, first vertex not repeated. The follow line is the inward offset of the
+shore at the target distance, with the loops that form behind tight bends trimmed; it is also
+counter-clockwise. A robot spawned by :meth:`Lake.spawn_pose` travels along the follow line's
+direction (counter-clockwise around the lake), so the shore is always on its RIGHT.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from envs.lidar import distance_to_segments
+
+SHORE_SPACING = 1.0  # m, shore segment length
+TOLERANCE = 0.5  # m, allowed deviation of the follow line from the target distance
+MAX_LOST_FRACTION = 0.2  # of the raw offset line's length, trimmed away as loops
+MIN_FOLLOW_LENGTH = 100.0  # m, so that a 500-step episode (≈ 42 m) does not lap the lake
+MAX_JOIN_TURN = 0.1  # rad, offset joins turning more than this are drawn as arcs or loops
+RADIUS_RANGE = (35.0, 60.0)  # m, mean radius of a random lake
+MAX_ATTEMPTS = 100  # random shapes tried per seed before giving up
+_TRAIN_STREAM, _HELD_OUT_STREAM = 0, 1  # disjoint random streams for random and held-out lakes
+
+
+@dataclass(frozen=True, eq=False)
+class Lake:
+    """A shoreline (N, 2) and its follow line (K, 2), both closed, counter-clockwise."""
+
+    shore: np.ndarray
+    follow_line: np.ndarray
+    name: str
+
+    def __post_init__(self) -> None:
+        for field in ("shore", "follow_line"):
+            points = np.array(getattr(self, field), dtype=np.float64)
+            if points.ndim != 2 or points.shape[1] != 2 or len(points) < 3:
+                raise ValueError(f"{field} must have shape (N >= 3, 2), got {points.shape}")
+            points.setflags(write=False)
+            object.__setattr__(self, field, points)
+
+    @cached_property
+    def segments(self) -> np.ndarray:
+        """(N, 2, 2) shore segments (p_i, p_{i+1}), the last one closing the polygon."""
+        return _closed_segments(self.shore)
+
+    @cached_property
+    def _follow_arc(self) -> np.ndarray:
+        """(K + 1,) cumulative arc length along the closed follow line, starting at 0."""
+        return np.concatenate([[0.0], np.cumsum(_edge_lengths(self.follow_line))])
+
+    @property
+    def follow_length(self) -> float:
+        """Length (m) of one lap of the follow line."""
+        return float(self._follow_arc[-1])
+
+    def contains(self, xy: np.ndarray) -> bool | np.ndarray:
+        """Whether points are on the water: xy (2,) → bool, or (M, 2) → (M,) bool."""
+        points = np.asarray(xy, dtype=np.float64)
+        inside = _points_in_polygon(points.reshape(-1, 2), self.shore)
+        return bool(inside[0]) if points.ndim == 1 else inside
+
+    def spawn_pose(self, rng: np.random.Generator, lateral: float) -> tuple[float, float, float]:
+        """(x, y, yaw) on the follow line at a uniformly random arc position.
+
+        The pose is shifted ``lateral`` m along the line's left normal (positive = toward the
+        lake interior, away from the shore) and heads along the line, so the shore is on the
+        robot's right.
+        """
+        arc = rng.uniform(0.0, self.follow_length)
+        k = int(np.searchsorted(self._follow_arc, arc, side="right")) - 1
+        start = self.follow_line[k]
+        edge = self.follow_line[(k + 1) % len(self.follow_line)] - start
+        length = np.hypot(*edge)
+        direction = edge / length
+        point = start + (arc - self._follow_arc[k]) / length * edge
+        point = point + lateral * np.array([-direction[1], direction[0]])
+        return float(point[0]), float(point[1]), float(np.arctan2(direction[1], direction[0]))
+
+
+# --- polygon geometry ---------------------------------------------------------------------
+
+
+def _closed_segments(points: np.ndarray) -> np.ndarray:
+    """(N, 2) closed polyline → (N, 2, 2) segments (p_i, p_{i+1 mod N})."""
+    return np.stack([points, np.roll(points, -1, axis=0)], axis=1)
+
+
+def _edge_lengths(points: np.ndarray) -> np.ndarray:
+    """(N, 2) closed polyline → (N,) segment lengths."""
+    return np.hypot(*(np.roll(points, -1, axis=0) - points).T)
+
+
+def _signed_area(points: np.ndarray) -> float:
+    """Shoelace area of a closed polygon (N, 2); positive when counter-clockwise."""
+    x, y = points.T
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Even-odd rule: points (M, 2) inside the closed polygon (N, 2) → (M,) bool."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    px, py = points[:, :1], points[:, 1:]
+    straddles = (a[:, 1] > py) != (b[:, 1] > py)  # (M, N)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return (straddles & (px < x_cross)).sum(axis=1) % 2 == 1
+
+
+def _self_intersections(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crossings of non-adjacent segments of a closed polyline (M, 2).
+
+    Returns segment indices i < j (M',) and the crossing points (M', 2). Segment k runs from
+    p_k to p_{k+1}; each segment is taken half-open, so a shared vertex counts once.
+    """
+    m = len(points)
+    edge = np.roll(points, -1, axis=0) - points
+    ex, ey = edge[:, 0], edge[:, 1]
+    wx = points[None, :, 0] - points[:, None, 0]  # (i, j): p_j - p_i
+    wy = points[None, :, 1] - points[:, None, 1]
+    den = ex[:, None] * ey[None, :] - ey[:, None] * ex[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (wx * ey[None, :] - wy * ex[None, :]) / den  # along segment i
+        u = (wx * ey[:, None] - wy * ex[:, None]) / den  # along segment j
+    candidate = np.triu(np.ones((m, m), dtype=bool), k=2)
+    candidate[0, m - 1] = False  # the closing segment is adjacent to the first
+    cross = candidate & (t >= 0.0) & (t < 1.0) & (u >= 0.0) & (u < 1.0)
+    i, j = np.nonzero(cross)
+    return i, j, points[i] + t[i, j, None] * edge[i]
+
+
+def _trim_loops(points: np.ndarray) -> np.ndarray:
+    """Remove self-intersection loops from a closed polyline (M, 2) → (K, 2), simple.
+
+    At each crossing of segments i < j the smaller side (by vertex count) is the loop: its
+    vertices are replaced by the crossing point. Disjoint loops go in one pass, nested or
+    touching ones in the next.
+    """
+    while True:
+        i, j, crossing = _self_intersections(points)
+        if len(i) == 0:
+            return points
+        m = len(points)
+        inner = j - i  # vertices i+1..j lie between the two crossing segments
+        use_inner = inner <= m - inner
+        anchor = np.where(use_inner, i, j)  # the kept vertex right before the crossing point
+        count = np.where(use_inner, inner, m - inner)
+        removed = np.zeros(m, dtype=bool)
+        claimed = np.zeros(m, dtype=bool)  # removed vertices plus both anchors of each loop
+        inserts: list[tuple[int, np.ndarray]] = []
+        for k in np.argsort(count, kind="stable"):
+            span = (anchor[k] + np.arange(count[k] + 2)) % m
+            if claimed[span].any():
+                continue
+            claimed[span] = True
+            removed[span[1:-1]] = True
+            inserts.append((int(anchor[k]), crossing[k]))
+        kept_before = np.cumsum(~removed)  # number of kept vertices up to and including each
+        positions = [kept_before[a] for a, _ in inserts]
+        points = np.insert(points[~removed], positions, [c for _, c in inserts], axis=0)
+
+
+def _raw_offset(shore: np.ndarray, distance: float) -> np.ndarray:
+    """Untrimmed inward offset of a counter-clockwise polygon (N, 2) → (M, 2).
+
+    Segment offsets are joined at each vertex by the mitre point when the shore turns by at
+    most MAX_JOIN_TURN; by an arc of the given radius around the vertex at sharper right turns
+    (the offset expands there); and by both offset end points at sharper left turns, which
+    leaves a loop for :func:`_trim_loops`.
+    """
+    edge = np.roll(shore, -1, axis=0) - shore
+    normal_angle = np.arctan2(edge[:, 1], edge[:, 0]) + np.pi / 2  # left (water-side) normal
+    before = np.roll(normal_angle, 1)  # normal of the segment ending at each vertex
+    turn = np.angle(np.exp(1j * (normal_angle - before)))  # (-pi, pi], left turns positive
+    mitre = np.abs(turn) <= MAX_JOIN_TURN
+    arc_points = np.ceil(np.abs(turn) / MAX_JOIN_TURN).astype(int) + 1
+    counts = np.where(mitre, 1, np.where(turn > 0, 2, arc_points))
+    owner = np.repeat(np.arange(len(shore)), counts)
+    first = np.cumsum(counts) - counts
+    frac = (np.arange(counts.sum()) - first[owner]) / np.maximum(counts[owner] - 1, 1)
+    angle = before[owner] + np.where(mitre[owner], 0.5, frac) * turn[owner]
+    reach = distance / np.where(mitre, np.cos(0.5 * turn), 1.0)[owner]
+    return shore[owner] + reach[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def _drop_duplicates(points: np.ndarray, min_gap: float = 1e-3) -> np.ndarray:
+    """Remove vertices closer than min_gap to their predecessor on a closed polyline."""
+    keep = _edge_lengths(np.roll(points, 1, axis=0)) >= min_gap
+    return points[keep]
+
+
+def follow_line(shore: np.ndarray, distance: float) -> tuple[np.ndarray, float]:
+    """The trimmed inward offset of a counter-clockwise shore (N, 2) at ``distance``.
+
+    Returns the follow line (K, 2) and the fraction of the raw offset's length lost to the
+    trimmed loops.
+    """
+    raw = _raw_offset(shore, distance)
+    line = _drop_duplicates(_trim_loops(_drop_duplicates(raw)))
+    lost = 1.0 - _edge_lengths(line).sum() / _edge_lengths(raw).sum()
+    return line, float(lost)
+
+
+# --- validation -----------------------------------------------------------------------------
+
+
+def validate_lake(lake: Lake, target_distance: float = 10.0) -> None:
+    """Check a lake is usable for shore following; raise ValueError naming the failed check."""
+    shore, line = lake.shore, lake.follow_line
+
+    def fail(check: str, detail: str) -> None:
+        raise ValueError(f"lake {lake.name!r} failed check '{check}': {detail}")
+
+    if not (np.isfinite(shore).all() and np.isfinite(line).all()):
+        fail("finite", "non-finite coordinates")
+    spacing = _edge_lengths(shore)
+    if not (0.5 * SHORE_SPACING <= spacing.min() and spacing.max() <= 1.5 * SHORE_SPACING):
+        fail("shore spacing", f"segments {spacing.min():.2f}..{spacing.max():.2f} m")
+    for name, polygon in (("shore", shore), ("follow line", line)):
+        if _signed_area(polygon) <= 0.0:
+            fail(f"{name} counter-clockwise", "signed area is not positive")
+        if len(_self_intersections(polygon)[0]):
+            fail(f"{name} simple", "the polygon intersects itself")
+    samples = np.concatenate([line, 0.5 * (line + np.roll(line, -1, axis=0))])
+    if not lake.contains(samples).all():
+        fail("follow line on water", "part of the follow line is on land")
+    error = np.abs(distance_to_segments(samples, lake.segments) - target_distance)
+    if error.max() > TOLERANCE:
+        fail("follow line distance", f"{error.max():.2f} m off the target distance")
+    if lake.follow_length < MIN_FOLLOW_LENGTH:
+        fail("size", f"follow line {lake.follow_length:.0f} m < {MIN_FOLLOW_LENGTH:.0f} m")
+    lost = follow_line(shore, target_distance)[1]
+    if lost > MAX_LOST_FRACTION:
+        fail("width", f"{lost:.0%} of the offset line trimmed (lake narrower than 2 × distance)")
+
+
+# --- lake shapes ----------------------------------------------------------------------------
+
+
+def _resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Resample a dense closed curve (M, 2) at equal arc steps close to ``spacing``."""
+    arc = np.concatenate([[0.0], np.cumsum(_edge_lengths(points))])
+    n = max(3, int(round(arc[-1] / spacing)))
+    target = np.linspace(0.0, arc[-1], n, endpoint=False)
+    closed = np.concatenate([points, points[:1]])
+    return np.stack([np.interp(target, arc, closed[:, k]) for k in range(2)], axis=1)
+
+
+def _smooth_closed(points: np.ndarray, sigma: float, step: float = 0.25) -> np.ndarray:
+    """Gaussian smoothing (sigma in m of arc) of a closed curve (M, 2), by circular FFT."""
+    dense = _resample_closed(points, step)
+    freq = np.fft.rfftfreq(len(dense), d=step)
+    gain = np.exp(-0.5 * (2.0 * np.pi * freq * sigma) ** 2)[:, None]
+    return np.fft.irfft(np.fft.rfft(dense, axis=0) * gain, n=len(dense), axis=0)
+
+
+def _polar_curve(radius: np.ndarray) -> np.ndarray:
+    """Star-shaped closed curve from radii (M,) at evenly spaced angles → (M, 2), CCW."""
+    theta = np.linspace(0.0, 2.0 * np.pi, len(radius), endpoint=False)
+    return radius[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+
+
+_THETA = np.linspace(0.0, 2.0 * np.pi, 4096, endpoint=False)
+
+
+def _random_star_shore(rng: np.random.Generator) -> np.ndarray:
+    """r(θ) = R (1 + Σ_k a_k cos(kθ + φ_k)), k = 2..8, amplitudes decaying as k^-2."""
+    mean_radius = rng.uniform(*RADIUS_RANGE)
+    k = np.arange(2, 9)
+    amplitude = rng.uniform(0.0, 1.0, len(k)) * 0.8 / k**1.5
+    phase = rng.uniform(0.0, 2.0 * np.pi, len(k))
+    shape = 1.0 + (amplitude * np.cos(np.outer(_THETA, k) + phase)).sum(axis=1)
+    return _resample_closed(_polar_curve(mean_radius * shape), SHORE_SPACING)
+
+
+def _lake_from_shore(shore: np.ndarray, target_distance: float, name: str) -> Lake:
+    """Build the follow line for a shore and validate the result."""
+    lake = Lake(shore, follow_line(shore, target_distance)[0], name)
+    validate_lake(lake, target_distance)
+    return lake
+
+
+def _star_lake(stream: int, index: int, target_distance: float, name: str) -> Lake:
+    """First valid random star-shaped lake drawn from the seed sequence (stream, index, try)."""
+    errors = []
+    for attempt in range(MAX_ATTEMPTS):
+        rng = np.random.default_rng([stream, index, attempt])
+        try:
+            return _lake_from_shore(_random_star_shore(rng), target_distance, name)
+        except ValueError as error:
+            errors.append(str(error))
+    raise RuntimeError(f"no valid lake in {MAX_ATTEMPTS} attempts for {name}: {errors[-1]}")
+
+
+def random_lake(seed: int, target_distance: float = 10.0) -> Lake:
+    """A procedural star-shaped lake, valid, deterministic in ``seed``."""
+    return _star_lake(_TRAIN_STREAM, seed, target_distance, f"random-{seed}")
+
+
+def held_out_lake(index: int, target_distance: float = 10.0) -> Lake:
+    """A star-shaped lake from a random stream disjoint from :func:`random_lake`'s."""
+    return _star_lake(_HELD_OUT_STREAM, index, target_distance, f"held-out-{index}")
+
+
+def evaluation_lake(target_distance: float = 10.0) -> Lake:
+    """The fixed evaluation lake: a wedge peninsula reaching into it makes the follow line
+    turn a narrow hairpin around the peninsula's tip (paper Fig. 5c)."""
+    base = 52.0 * (1.0 + 0.10 * np.cos(2.0 * _THETA + 0.5) + 0.04 * np.cos(3.0 * _THETA + 2.0))
+    offset = np.angle(np.exp(1j * (_THETA - np.pi / 2)))  # peninsula points south from the north
+    wedge = 44.0 * np.clip(1.0 - np.abs(offset) / 0.9, 0.0, None) ** 4  # 44 m long, narrow tip
+    shore = _smooth_closed(_polar_curve(base - wedge), sigma=4.0)
+    return _lake_from_shore(_resample_closed(shore, SHORE_SPACING), target_distance, "hairpin")

@@ -1,0 +1,237 @@
+"""The robots' equations (DESIGN §3) as the ``analytic`` dynamics slot: batched, differentiable
+torch that reproduces the simulator's substeps (``envs/robots.py``) in the body frame.
+
+One control step = ``SUBSTEPS`` substeps of h = ``SUBSTEP_DT`` with the action held, each in the
+simulator's order: slew the command, lag the actuator, forces from the state at the start of
+the substep, semi-implicit Euler. pymunk integrates the world-frame velocity and then the
+heading, so in the body frame of the next substep the planar velocity is rotated by ``−r h``:
+``(u, v)⁺ = Rot(−r h) ((u, v) + h f / m)``; with m11 = m22 this rotation is exactly Fossen's
+Coriolis term ``(r v, −r u)``. The model has no parameters (buffers only) and is never trained.
+
+``state`` = x = (u, v, r), the body-frame velocity over ground. ``belief`` = the actuator state
+(see each class). The posterior is the observed x; decode is the identity on the state. The
+prior std is the constant ``std``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from envs.params import SUBSTEP_DT, SUBSTEPS, HeronParams, HuskyParams
+from physdreamer.dynamics.base import DynamicsModel
+
+
+def lag_gain(time_constant: float) -> float:
+    """Exact per-substep gain ``1 − exp(−h/τ)`` of a first-order lag with held target."""
+    return 1.0 - math.exp(-SUBSTEP_DT / time_constant)
+
+
+class PiecewiseLinear(nn.Module):
+    """``np.interp`` in torch: the piecewise-linear map through ``(xp, fp)`` (xp increasing),
+    constant beyond the ends; batched over any shape, differentiable (slope of the segment)."""
+
+    def __init__(self, xp: tuple[float, ...], fp: tuple[float, ...]) -> None:
+        super().__init__()
+        if len(xp) != len(fp) or len(xp) < 2:
+            raise ValueError(f"need >= 2 matching points, got {len(xp)} and {len(fp)}")
+        x = torch.tensor(xp, dtype=torch.float64)
+        f = torch.tensor(fp, dtype=torch.float64)
+        if not (x.diff() > 0).all():
+            raise ValueError(f"xp must be strictly increasing, got {xp}")
+        slope = f.diff() / x.diff()
+        self.register_buffer("inner_breaks", x[1:-1].float().contiguous())
+        self.register_buffer("slope", slope.float())
+        self.register_buffer("intercept", (f[:-1] - slope * x[:-1]).float())
+        self.low, self.high = float(xp[0]), float(xp[-1])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x [*B]`` -> ``f(x) [*B]``."""
+        x = x.clamp(self.low, self.high)
+        segment = torch.bucketize(x, self.inner_breaks)
+        return self.intercept[segment] + self.slope[segment] * x
+
+
+def rotate_by_minus(
+    angle: torch.Tensor, a: torch.Tensor, b: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Components of the vector ``(a, b)`` in a frame turned by ``angle``: ``Rot(−angle)(a, b)``."""
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    return cos * a + sin * b, cos * b - sin * a
+
+
+class AnalyticDynamics(DynamicsModel):
+    """Shared parts: constant std, posterior = observation, decode = state."""
+
+    state_dim = 3
+    trainable = False
+
+    def __init__(self, std: float) -> None:
+        super().__init__()
+        if std <= 0:
+            raise ValueError(f"std must be > 0, got {std}")
+        self.register_buffer("std", torch.tensor(float(std)))
+
+    def posterior_step(
+        self, belief: torch.Tensor, x: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(belief, x [*B, 3])`` -> ``(x, std, x)``: the observed velocity is the state."""
+        return x, self.std.expand_as(x), x
+
+    def decode(self, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
+        """``x_hat [*B, 3]`` = the state."""
+        return state
+
+
+class AnalyticHeronDynamics(AnalyticDynamics):
+    """Heron USV: Fossen 3-DOF relative to a constant current, zero added mass (DESIGN §3).
+
+    ``belief [*B, 4]`` = (slewed command L, R; lagged thrust L, R in N), plus, when a current is
+    modelled (``current_speed > 0``), the current's velocity in the body frame ``(c_u, c_v)``
+    (``[*B, 6]``), which turns with ``−r h`` every substep. ``current_direction`` (rad) is the
+    current's direction relative to the robot's heading at the start (``initial``): the model
+    knows no world frame, so for the simulator's world-frame direction β and a start heading ψ0
+    pass ``β − ψ0``. ``damping_scale`` scales both damping matrices. A zero belief (a slice that
+    starts from zero latents) means: thrusters idle, and no current.
+    """
+
+    def __init__(
+        self,
+        params: HeronParams | None = None,
+        *,
+        damping_scale: float = 1.0,
+        current_speed: float = 0.0,
+        current_direction: float = 0.0,
+        std: float = 1e-3,
+    ) -> None:
+        super().__init__(std)
+        p = params or HeronParams()
+        if damping_scale <= 0 or current_speed < 0:
+            raise ValueError(
+                f"need damping_scale > 0 and current_speed >= 0, got {damping_scale}, "
+                f"{current_speed}"
+            )
+        self.params = p
+        self.has_current = current_speed > 0
+        self.belief_dim = 6 if self.has_current else 4
+        self.thrust_map = PiecewiseLinear(p.thrust_cmd, p.thrust_newton)
+        self.register_buffer(
+            "initial_current",
+            torch.tensor(
+                [current_speed * math.cos(current_direction),
+                 current_speed * math.sin(current_direction)]
+            ),
+        )
+        self._slew = p.slew_per_substep
+        self._alpha = lag_gain(p.thrust_lag)
+        self._h_over_m = SUBSTEP_DT / p.mass
+        self._h_over_i = SUBSTEP_DT / p.inertia
+        self._arm = p.thruster_y
+        self._linear = tuple(damping_scale * d for d in p.linear_damping)
+        self._quadratic = tuple(damping_scale * d for d in p.quadratic_damping)
+
+    def initial(self, batch_shape: torch.Size, device: torch.device | None = None):
+        """Zero velocity, idle thrusters, and the configured current (if any) in the body
+        frame: ``(state [*B, 3], belief [*B, belief_dim])``."""
+        state, belief = super().initial(batch_shape, device)
+        if self.has_current:
+            belief[..., 4:6] = self.initial_current.to(belief.device)
+        return state, belief
+
+    def prior_step(
+        self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(state [*B, 3], belief [*B, belief_dim], action [*B, 2] = (left, right))`` ->
+        ``(next state, std, next state, next belief)``."""
+        (xu, yv, nr), (xuu, yvv, nrr) = self._linear, self._quadratic
+        u, v, r = state.unbind(-1)
+        command, thrust = belief[..., 0:2], belief[..., 2:4]
+        if self.has_current:
+            current_u, current_v = belief[..., 4], belief[..., 5]
+        for _ in range(SUBSTEPS):
+            command = command + (action - command).clamp(-self._slew, self._slew)
+            thrust = thrust + self._alpha * (self.thrust_map(command) - thrust)
+            left, right = thrust.unbind(-1)
+            u_r, v_r = (u - current_u, v - current_v) if self.has_current else (u, v)
+            force_u = left + right - (xu + xuu * u_r.abs()) * u_r
+            force_v = -(yv + yvv * v_r.abs()) * v_r
+            torque = self._arm * (right - left) - (nr + nrr * r.abs()) * r
+            turn = r * SUBSTEP_DT
+            u, v = rotate_by_minus(
+                turn, u + self._h_over_m * force_u, v + self._h_over_m * force_v
+            )
+            if self.has_current:
+                current_u, current_v = rotate_by_minus(turn, current_u, current_v)
+            r = r + self._h_over_i * torque
+        next_state = torch.stack((u, v, r), -1)
+        parts = [command, thrust]
+        if self.has_current:
+            parts.append(torch.stack((current_u, current_v), -1))
+        next_belief = torch.cat(parts, -1)
+        return next_state, self.std.expand_as(next_state), next_state, next_belief
+
+
+class AnalyticHuskyDynamics(AnalyticDynamics):
+    """Husky UGV: twist command (forward, angular) scaled to (m/s, rad/s), slew-limited, then a
+    first-order lag with τ = ``lag · damping_scale``; the velocity is the lagged twist
+    ``(u, 0, r)`` (no lateral slip).
+
+    ``belief [*B, 2]`` = the slewed twist command *minus* the lagged twist (u, r) held in the
+    state, so that a zero belief (a slice starting from zero latents) means an actuator in
+    steady state at the observed velocity, not a robot commanded to stop. In the simulator's
+    terms: command = (u, r) + belief.
+    """
+
+    belief_dim = 2
+
+    def __init__(
+        self,
+        params: HuskyParams | None = None,
+        *,
+        damping_scale: float = 1.0,
+        std: float = 1e-3,
+    ) -> None:
+        super().__init__(std)
+        p = params or HuskyParams()
+        if damping_scale <= 0:
+            raise ValueError(f"damping_scale must be > 0, got {damping_scale}")
+        self.params = p
+        self._alpha = lag_gain(p.lag * damping_scale)
+        self.register_buffer("command_scale", torch.tensor([p.max_speed, p.max_yaw_rate]))
+        self.register_buffer(
+            "max_change", torch.tensor([a * SUBSTEP_DT for a in p.max_accel])
+        )
+        # (u, r) -> (u, 0, r)
+        self.register_buffer("twist_to_state", torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]))
+
+    def prior_step(
+        self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(state [*B, 3], belief [*B, 2], action [*B, 2] = (forward, angular))`` ->
+        ``(next state, std, next state, next belief)``."""
+        twist = state[..., 0::2]
+        command = twist + belief
+        target = action * self.command_scale
+        for _ in range(SUBSTEPS):
+            command = command + torch.clamp(target - command, -self.max_change, self.max_change)
+            twist = twist + self._alpha * (command - twist)
+        next_state = twist @ self.twist_to_state
+        return next_state, self.std.expand_as(next_state), next_state, command - twist
+
+
+def analytic_dynamics(robot: str, **overrides) -> DynamicsModel:
+    """The analytic dynamics of ``robot`` ("heron" | "husky") with keyword ``overrides`` of its
+    class (``params``, ``damping_scale``, ``std``; Heron also ``current_speed``,
+    ``current_direction``). Like the simulator, the current acts on the Heron only: the
+    ``current_*`` overrides are dropped for the Husky (so one perturbation config serves both).
+    """
+    if robot == "heron":
+        return AnalyticHeronDynamics(**overrides)
+    if robot == "husky":
+        current = {key for key in overrides if key.startswith("current_")}
+        return AnalyticHuskyDynamics(
+            **{k: v for k, v in overrides.items() if k not in current}
+        )
+    raise ValueError(f"unknown robot {robot!r}; choose one of ['heron', 'husky']")

@@ -1,0 +1,133 @@
+"""Plain networks (they know nothing about tensordicts): the laser encoder and decoder, MLPs,
+the reward / value heads and the tanh-normal actor. Sizes default to DESIGN §4 (the paper).
+
+Shapes: ``*B`` is any batch shape, ``L`` the number of beams, ``F`` a feature size.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+CHANNEL_MULTIPLIERS = (1, 2, 3, 4, 8)  # 32-64-96-128-256 at depth 32
+
+
+def mlp(in_dim: int, out_dim: int, layers: int, units: int) -> nn.Sequential:
+    """``layers`` hidden ELU layers of ``units``, then a linear output: ``[*B, in] -> [*B, out]``."""
+    sizes = [in_dim] + [units] * layers
+    modules: list[nn.Module] = []
+    for size_in, size_out in zip(sizes[:-1], sizes[1:]):
+        modules += [nn.Linear(size_in, size_out), nn.ELU()]
+    modules.append(nn.Linear(sizes[-1], out_dim))
+    return nn.Sequential(*modules)
+
+
+def inverse_range(laser: torch.Tensor, min_range: float) -> torch.Tensor:
+    """The network's view of a scan (and the decoder's target): ``1 / r - 0.5``, ``r`` clamped at
+    ``min_range`` so that a zero range cannot produce an infinity."""
+    return laser.clamp_min(min_range).reciprocal() - 0.5
+
+
+def _conv_lengths(n_beams: int, layers: int, kernel: int, stride: int) -> list[int]:
+    lengths = [n_beams]
+    for _ in range(layers):
+        lengths.append((lengths[-1] - kernel) // stride + 1)
+    if lengths[-1] < 1:
+        raise ValueError(f"{n_beams} beams are too few for {layers} conv layers (k{kernel} s{stride})")
+    return lengths
+
+
+class LaserEncoder(nn.Module):
+    """Conv1d encoder of a scan: ``laser [*B, L]`` (ranges, m) -> ``embed [*B, out_dim]``.
+
+    5 layers, kernel 6, stride 2, channels ``depth * (1, 2, 3, 4, 8)``, ELU; 256 beams -> 256 x 4 =
+    1024 features at ``depth=32``.
+    """
+
+    def __init__(
+        self, n_beams: int = 256, depth: int = 32, kernel: int = 6, stride: int = 2,
+        min_range: float = 0.1,
+    ) -> None:
+        super().__init__()
+        channels = [1] + [depth * m for m in CHANNEL_MULTIPLIERS]
+        self.lengths = _conv_lengths(n_beams, len(CHANNEL_MULTIPLIERS), kernel, stride)
+        self.n_beams, self.min_range = n_beams, min_range
+        layers: list[nn.Module] = []
+        for c_in, c_out in zip(channels[:-1], channels[1:]):
+            layers += [nn.Conv1d(c_in, c_out, kernel, stride), nn.ELU()]
+        self.net = nn.Sequential(*layers)
+        self.out_channels = channels[-1]
+        self.out_dim = channels[-1] * self.lengths[-1]
+
+    def forward(self, laser: torch.Tensor) -> torch.Tensor:
+        batch = laser.shape[:-1]
+        x = inverse_range(laser, self.min_range).reshape(-1, 1, self.n_beams)
+        return self.net(x).reshape(*batch, self.out_dim)
+
+
+class LaserDecoder(nn.Module):
+    """Mirror of :class:`LaserEncoder`: ``feature [*B, F]`` -> predicted ``1/r - 0.5`` ``[*B, L]``
+    (the mean of a unit Gaussian). Transposed convs with the output paddings that restore the
+    encoder's lengths exactly."""
+
+    def __init__(
+        self, feature_dim: int, n_beams: int = 256, depth: int = 32, kernel: int = 6,
+        stride: int = 2,
+    ) -> None:
+        super().__init__()
+        channels = [depth * m for m in reversed(CHANNEL_MULTIPLIERS)] + [1]
+        lengths = _conv_lengths(n_beams, len(CHANNEL_MULTIPLIERS), kernel, stride)[::-1]
+        self.n_beams, self.start_channels, self.start_length = n_beams, channels[0], lengths[0]
+        self.project = nn.Linear(feature_dim, channels[0] * lengths[0])
+        layers: list[nn.Module] = []
+        for i, (c_in, c_out) in enumerate(zip(channels[:-1], channels[1:])):
+            padding = lengths[i + 1] - ((lengths[i] - 1) * stride + kernel)
+            layers.append(nn.ConvTranspose1d(c_in, c_out, kernel, stride, output_padding=padding))
+            if i < len(channels) - 2:
+                layers.append(nn.ELU())
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, feature: torch.Tensor) -> torch.Tensor:
+        batch = feature.shape[:-1]
+        x = self.project(feature).reshape(-1, self.start_channels, self.start_length)
+        return self.net(x).reshape(*batch, self.n_beams)
+
+
+class TanhNormalActor(nn.Module):
+    """Dreamer v1 action model: ``feature [*B, F]`` -> an action in ``[-1, 1]^A``.
+
+    Pre-tanh Normal with ``mean = 5 tanh(m / 5)`` and ``std = softplus(s + softplus^-1(init_std))
+    + min_std``; a sample is ``tanh(mean + std * eps)`` (reparameterised), the mode is taken as
+    ``tanh(mean)``.
+    """
+
+    def __init__(
+        self, feature_dim: int, action_dim: int, layers: int = 4, units: int = 400,
+        init_std: float = 5.0, min_std: float = 1e-4, mean_scale: float = 5.0,
+    ) -> None:
+        super().__init__()
+        if init_std <= 0:
+            raise ValueError(f"init_std must be > 0, got {init_std}")
+        self.net = mlp(feature_dim, 2 * action_dim, layers, units)
+        self.action_dim, self.min_std, self.mean_scale = action_dim, min_std, mean_scale
+        self.raw_init_std = math.log(math.expm1(init_std))
+
+    def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pre-tanh ``(mean, std)``, each ``[*B, A]``."""
+        mean, std = self.net(feature).chunk(2, dim=-1)
+        mean = self.mean_scale * torch.tanh(mean / self.mean_scale)
+        return mean, F.softplus(std + self.raw_init_std) + self.min_std
+
+    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Reparameterised sample ``[*B, A]``; ``noise`` (standard normal, ``[*B, A]``) if given."""
+        mean, std = self(feature)
+        if noise is None:
+            noise = torch.randn_like(mean)
+        return torch.tanh(mean + std * noise)
+
+    def mode(self, feature: torch.Tensor) -> torch.Tensor:
+        """Deterministic action ``tanh(mean)`` ``[*B, A]``."""
+        return torch.tanh(self(feature)[0])
