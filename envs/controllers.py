@@ -24,20 +24,22 @@ from envs.params import CONTROL_DT, HeronParams, HuskyParams
 class ControllerGains:
     """Gains of the scripted controller; distances in m, angles in rad, speeds in m/s."""
 
-    distance: float = 0.25  # k_d, rad of heading per m of distance error
-    max_heading: float = 0.6  # χ_max, rad
-    heading: float = 1.2  # k_χ, rad/s of yaw rate per rad of heading error
-    max_yaw_rate: float = 0.8  # rad/s, |ω*| bound
+    distance: float = 0.2  # k_d, rad of heading per m of distance error
+    max_heading: float = 0.8  # χ_max, rad
+    heading: float = 2.0  # k_χ, rad/s of yaw rate per rad of heading error
+    max_yaw_rate: float = 1.5  # rad/s, |ω*| bound
     speed_feedforward: float = 0.4  # command at the target speed
     speed_p: float = 0.5  # command per m/s of speed error
     speed_i: float = 0.3  # command per m of integrated speed error
-    yaw_rate_p: float = 0.8  # command per rad/s of yaw-rate error (Heron differential, Husky)
+    yaw_rate_p: float = 3.0  # command per rad/s of yaw-rate error (Heron differential, Husky)
     front_margin: float = math.radians(40)  # beams up to this angle past the bow (shore side)
 
 
 MIN_DRIFT_SPEED = 0.5  # m/s, forward speed below which the drift angle atan2(v, u) is damped
 HERON_GAINS = ControllerGains()
-HUSKY_GAINS = ControllerGains(speed_feedforward=0.8, speed_p=0.3, speed_i=0.2, yaw_rate_p=0.2)
+HUSKY_GAINS = ControllerGains(
+    distance=0.3, heading=3.0, speed_feedforward=0.8, speed_p=0.3, speed_i=0.2, yaw_rate_p=0.0
+)
 
 
 class ShoreFollowingController:

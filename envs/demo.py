@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from envs import EPISODE_STEPS, ShoreFollowingController, ShoreFollowingEnv
+from envs.shore_following import LAKE_KINDS
 
 
 def run_episode(
@@ -31,7 +32,7 @@ def run_episode(
 def main(argv: list[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robot", choices=("heron", "husky"), default="heron")
-    parser.add_argument("--lake", choices=("random", "evaluation", "held_out"), default="evaluation")
+    parser.add_argument("--lake", choices=LAKE_KINDS, default="evaluation")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=EPISODE_STEPS)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo.png"))

@@ -18,7 +18,7 @@ from envs.lidar import distance_to_segments
 
 SHORE_SPACING = 1.0  # m, shore segment length
 TOLERANCE = 0.5  # m, allowed deviation of the follow line from the target distance
-MAX_LOST_FRACTION = 0.2  # of the raw offset line's length, trimmed away as loops
+MAX_UNFOLLOWED = 0.2  # fraction of the shore that the trimmed follow line may leave out
 MIN_FOLLOW_LENGTH = 100.0  # m, so that a 500-step episode (≈ 42 m) does not lap the lake
 MAX_JOIN_TURN = 0.1  # rad, offset joins turning more than this are drawn as arcs or loops
 RADIUS_RANGE = (35.0, 60.0)  # m, mean radius of a random lake
@@ -114,38 +114,61 @@ def _self_intersections(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     """Crossings of non-adjacent segments of a closed polyline (M, 2).
 
     Returns segment indices i < j (M',) and the crossing points (M', 2). Segment k runs from
-    p_k to p_{k+1}; each segment is taken half-open, so a shared vertex counts once.
+    p_k to p_{k+1}; each segment is taken half-open, so a shared vertex counts once. Only
+    pairs whose bounding boxes overlap are tested (a sweep over x).
     """
     m = len(points)
     edge = np.roll(points, -1, axis=0) - points
-    ex, ey = edge[:, 0], edge[:, 1]
-    wx = points[None, :, 0] - points[:, None, 0]  # (i, j): p_j - p_i
-    wy = points[None, :, 1] - points[:, None, 1]
-    den = ex[:, None] * ey[None, :] - ey[:, None] * ex[None, :]
+    lo = np.minimum(points, points + edge)
+    hi = np.maximum(points, points + edge)
+    order = np.argsort(lo[:, 0], kind="stable")
+    window_end = np.searchsorted(lo[order, 0], hi[order, 0], side="right")
+    count = np.maximum(window_end - np.arange(m) - 1, 0)  # later sorted segments overlapping in x
+    first = np.repeat(np.arange(m), count)
+    second = first + 1 + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    i, j = np.minimum(order[first], order[second]), np.maximum(order[first], order[second])
+    keep = (j - i > 1) & (j - i < m - 1)  # not adjacent, the closing segment included
+    keep &= (lo[i, 1] <= hi[j, 1]) & (lo[j, 1] <= hi[i, 1])
+    i, j = i[keep], j[keep]
+    w = points[j] - points[i]
+    den = edge[i, 0] * edge[j, 1] - edge[i, 1] * edge[j, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (wx * ey[None, :] - wy * ex[None, :]) / den  # along segment i
-        u = (wx * ey[:, None] - wy * ex[:, None]) / den  # along segment j
-    candidate = np.triu(np.ones((m, m), dtype=bool), k=2)
-    candidate[0, m - 1] = False  # the closing segment is adjacent to the first
-    cross = candidate & (t >= 0.0) & (t < 1.0) & (u >= 0.0) & (u < 1.0)
-    i, j = np.nonzero(cross)
-    return i, j, points[i] + t[i, j, None] * edge[i]
+        t = (w[:, 0] * edge[j, 1] - w[:, 1] * edge[j, 0]) / den  # along segment i
+        u = (w[:, 0] * edge[i, 1] - w[:, 1] * edge[i, 0]) / den  # along segment j
+    cross = (t >= 0.0) & (t < 1.0) & (u >= 0.0) & (u < 1.0)
+    sort = np.lexsort((j[cross], i[cross]))
+    i, j, t = i[cross][sort], j[cross][sort], t[cross][sort]
+    return i, j, points[i] + t[:, None] * edge[i]
 
 
-def _trim_loops(points: np.ndarray) -> np.ndarray:
+def _trim_loops(points: np.ndarray, orientation: float) -> np.ndarray:
     """Remove self-intersection loops from a closed polyline (M, 2) → (K, 2), simple.
 
-    At each crossing of segments i < j the smaller side (by vertex count) is the loop: its
-    vertices are replaced by the crossing point. Disjoint loops go in one pass, nested or
-    touching ones in the next.
+    A crossing of segments i < j splits the polyline into two closed loops; the one with the
+    smaller signed area (× orientation: +1 keeps counter-clockwise parts, -1 clockwise) goes, its vertices replaced by the crossing point. Behind a bend
+    tighter than the offset distance that is the clockwise (negative) swallowtail; where a
+    neck is too narrow it is the smaller of two counter-clockwise parts. Disjoint loops go in
+    one pass, nested or touching ones in the next.
     """
     while True:
         i, j, crossing = _self_intersections(points)
         if len(i) == 0:
             return points
         m = len(points)
+        after = np.roll(points, -1, axis=0)
+        twice_area = np.concatenate([[0.0], np.cumsum(np.cross(points, after))])  # prefix sums
+        inner_area = (  # loop crossing → p_{i+1} → … → p_j → crossing
+            twice_area[j] - twice_area[i + 1]
+            + np.cross(crossing, points[i + 1])
+            + np.cross(points[j], crossing)
+        )
+        outer_area = (  # loop crossing → p_{j+1} → … → p_i → crossing
+            twice_area[m] - twice_area[j + 1] + twice_area[i]
+            + np.cross(crossing, after[j])
+            + np.cross(points[i], crossing)
+        )
+        use_inner = orientation * inner_area <= orientation * outer_area
         inner = j - i  # vertices i+1..j lie between the two crossing segments
-        use_inner = inner <= m - inner
         anchor = np.where(use_inner, i, j)  # the kept vertex right before the crossing point
         count = np.where(use_inner, inner, m - inner)
         removed = np.zeros(m, dtype=bool)
@@ -192,16 +215,23 @@ def _drop_duplicates(points: np.ndarray, min_gap: float = 1e-3) -> np.ndarray:
     return points[keep]
 
 
-def follow_line(shore: np.ndarray, distance: float) -> tuple[np.ndarray, float]:
-    """The trimmed inward offset of a counter-clockwise shore (N, 2) at ``distance``.
+def follow_line(shore: np.ndarray, distance: float) -> np.ndarray:
+    """The inward offset (K, 2) of a counter-clockwise shore (N, 2) at ``distance``, with the
+    loops behind tight bends trimmed; counter-clockwise. (Of a clockwise polygon: the outward
+    offset, clockwise.)"""
+    raw = _drop_duplicates(_raw_offset(shore, distance))
+    return _drop_duplicates(_trim_loops(raw, np.sign(_signed_area(shore))))
 
-    Returns the follow line (K, 2) and the fraction of the raw offset's length lost to the
-    trimmed loops.
+
+def unfollowed_fraction(lake: Lake, target_distance: float) -> float:
+    """Fraction of the shore (of its ~1 m spaced vertices) farther than target_distance +
+    TOLERANCE from the follow line.
+
+    Trimmed loops leave shore unfollowed: the end of a bay tighter than the target distance,
+    or a whole channel narrower than twice of it.
     """
-    raw = _raw_offset(shore, distance)
-    line = _drop_duplicates(_trim_loops(_drop_duplicates(raw)))
-    lost = 1.0 - _edge_lengths(line).sum() / _edge_lengths(raw).sum()
-    return line, float(lost)
+    gap = distance_to_segments(lake.shore, _closed_segments(lake.follow_line))
+    return float(np.mean(gap > target_distance + TOLERANCE))
 
 
 # --- validation -----------------------------------------------------------------------------
@@ -224,17 +254,17 @@ def validate_lake(lake: Lake, target_distance: float = 10.0) -> None:
             fail(f"{name} counter-clockwise", "signed area is not positive")
         if len(_self_intersections(polygon)[0]):
             fail(f"{name} simple", "the polygon intersects itself")
-    samples = np.concatenate([line, 0.5 * (line + np.roll(line, -1, axis=0))])
-    if not lake.contains(samples).all():
+    if not lake.contains(line).all():
         fail("follow line on water", "part of the follow line is on land")
+    samples = np.concatenate([line, 0.5 * (line + np.roll(line, -1, axis=0))])
     error = np.abs(distance_to_segments(samples, lake.segments) - target_distance)
     if error.max() > TOLERANCE:
         fail("follow line distance", f"{error.max():.2f} m off the target distance")
+    unfollowed = unfollowed_fraction(lake, target_distance)
+    if unfollowed > MAX_UNFOLLOWED:
+        fail("width", f"{unfollowed:.0%} of the shore unfollowed (narrower than 2 × distance?)")
     if lake.follow_length < MIN_FOLLOW_LENGTH:
         fail("size", f"follow line {lake.follow_length:.0f} m < {MIN_FOLLOW_LENGTH:.0f} m")
-    lost = follow_line(shore, target_distance)[1]
-    if lost > MAX_LOST_FRACTION:
-        fail("width", f"{lost:.0%} of the offset line trimmed (lake narrower than 2 × distance)")
 
 
 # --- lake shapes ----------------------------------------------------------------------------
@@ -267,10 +297,11 @@ _THETA = np.linspace(0.0, 2.0 * np.pi, 4096, endpoint=False)
 
 
 def _random_star_shore(rng: np.random.Generator) -> np.ndarray:
-    """r(θ) = R (1 + Σ_k a_k cos(kθ + φ_k)), k = 2..8, amplitudes decaying as k^-2."""
+    """r(θ) = R (1 + Σ_k a_k cos(kθ + φ_k)), k = 2..8: a smooth spectrum, a_k ≤ k^-1.5, so
+    Σ a_k < 0.93 and r > 0."""
     mean_radius = rng.uniform(*RADIUS_RANGE)
     k = np.arange(2, 9)
-    amplitude = rng.uniform(0.0, 1.0, len(k)) * 0.8 / k**1.5
+    amplitude = rng.uniform(0.0, 1.0, len(k)) * 1.0 / k**1.5
     phase = rng.uniform(0.0, 2.0 * np.pi, len(k))
     shape = 1.0 + (amplitude * np.cos(np.outer(_THETA, k) + phase)).sum(axis=1)
     return _resample_closed(_polar_curve(mean_radius * shape), SHORE_SPACING)
@@ -278,7 +309,7 @@ def _random_star_shore(rng: np.random.Generator) -> np.ndarray:
 
 def _lake_from_shore(shore: np.ndarray, target_distance: float, name: str) -> Lake:
     """Build the follow line for a shore and validate the result."""
-    lake = Lake(shore, follow_line(shore, target_distance)[0], name)
+    lake = Lake(shore, follow_line(shore, target_distance), name)
     validate_lake(lake, target_distance)
     return lake
 
@@ -305,11 +336,27 @@ def held_out_lake(index: int, target_distance: float = 10.0) -> Lake:
     return _star_lake(_HELD_OUT_STREAM, index, target_distance, f"held-out-{index}")
 
 
+def _opened(shore: np.ndarray, radius: float, tip_radius: float) -> np.ndarray:
+    """Round a counter-clockwise shore (N, 2): the water's convex corners get at least
+    ``radius``, the land's convex corners (a peninsula's tip) ``tip_radius``.
+
+    Morphological opening of the water, (water ⊖ (radius + tip_radius)) ⊕ radius, done with
+    polygon offsets; the shore ends up ``tip_radius`` further out on the water overall.
+    """
+    eroded = follow_line(shore, radius + tip_radius)
+    return follow_line(eroded[::-1], radius)[::-1]  # left of a clockwise polygon = outwards
+
+
 def evaluation_lake(target_distance: float = 10.0) -> Lake:
-    """The fixed evaluation lake: a wedge peninsula reaching into it makes the follow line
-    turn a narrow hairpin around the peninsula's tip (paper Fig. 5c)."""
+    """The fixed evaluation lake: a wedge peninsula reaching 40 m into it makes the follow
+    line turn a narrow hairpin around the peninsula's tip (paper Fig. 5c).
+
+    The shape is fixed: its water-side bends have radii >= 14 m, so at the default target
+    distance the follow line bends no tighter than 4 m; the peninsula's tip has a 2 m radius.
+    """
     base = 52.0 * (1.0 + 0.10 * np.cos(2.0 * _THETA + 0.5) + 0.04 * np.cos(3.0 * _THETA + 2.0))
     offset = np.angle(np.exp(1j * (_THETA - np.pi / 2)))  # peninsula points south from the north
-    wedge = 44.0 * np.clip(1.0 - np.abs(offset) / 0.9, 0.0, None) ** 4  # 44 m long, narrow tip
-    shore = _smooth_closed(_polar_curve(base - wedge), sigma=4.0)
+    wedge = 42.0 * np.clip(1.0 - np.abs(offset) / 0.5, 0.0, None)
+    raw = _resample_closed(_polar_curve(base - wedge), 0.5 * SHORE_SPACING)
+    shore = _opened(raw, radius=14.0, tip_radius=2.0)
     return _lake_from_shore(_resample_closed(shore, SHORE_SPACING), target_distance, "hairpin")

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+_ANGLE_EPS = 1e-9  # rad, widens each segment's angular interval so shared vertices are covered
+
 
 def distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     """Exact distance from each point to the nearest of the segments.
@@ -22,11 +24,14 @@ def distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarray
 def _point_segment_distances(points: np.ndarray, start: np.ndarray, edge: np.ndarray) -> np.ndarray:
     """points (M, 2), segments as start (S, 2) + edge (S, 2) → (M, S) point-segment distances."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    length2 = np.maximum(np.einsum("sk,sk->s", edge, edge), 1e-300)
-    rel = points[:, None, :] - start[None, :, :]  # (M, S, 2)
-    along = np.clip(np.einsum("msk,sk->ms", rel, edge) / length2, 0.0, 1.0)
-    gap = rel - along[..., None] * edge[None, :, :]
-    return np.sqrt(np.einsum("msk,msk->ms", gap, gap))
+    ex, ey = edge[:, 0], edge[:, 1]
+    rx = points[:, :1] - start[:, 0]  # (M, S)
+    ry = points[:, 1:] - start[:, 1]
+    along = (rx * ex + ry * ey) / np.maximum(ex * ex + ey * ey, 1e-300)
+    np.clip(along, 0.0, 1.0, out=along)
+    rx -= along * ex
+    ry -= along * ey
+    return np.hypot(rx, ry)
 
 
 class _CellCandidates:
@@ -63,7 +68,7 @@ class Lidar:
             raise ValueError(f"segments must have shape (S, 2, 2), got {segments.shape}")
         if not 0.0 <= min_range < max_range:
             raise ValueError(f"need 0 <= min_range < max_range, got {min_range}, {max_range}")
-        if n_beams < 1 or not 0.0 < fov <= 2.0 * np.pi or cell_size <= 0.0:
+        if n_beams < 2 or not 0.0 < fov <= 2.0 * np.pi or cell_size <= 0.0:
             raise ValueError(f"bad n_beams={n_beams}, fov={fov} or cell_size={cell_size}")
         self.n_beams = n_beams
         self.fov = float(fov)
@@ -71,6 +76,7 @@ class Lidar:
         self.max_range = float(max_range)
         self.cell_size = float(cell_size)
         self.angles = np.linspace(-fov / 2.0, fov / 2.0, n_beams)
+        self._step = self.angles[1] - self.angles[0]
         self._cos = np.cos(self.angles)
         self._sin = np.sin(self.angles)
         self._all = _CellCandidates(segments[:, 0], segments[:, 1] - segments[:, 0])
@@ -102,22 +108,44 @@ class Lidar:
         return self._all, False
 
     def scan(self, x: float, y: float, yaw: float) -> np.ndarray:
-        """Ranges of all beams from pose (x, y, yaw) → (n_beams,) float32."""
+        """Ranges of all beams from pose (x, y, yaw) → (n_beams,) float32.
+
+        Each candidate segment is seen from the origin under an angular interval; only the
+        beams inside that interval are intersected with it, so the work is about the number of
+        (beam, segment) hits rather than beams × candidates.
+        """
         seg, _ = self._candidates(x, y)
-        if len(seg.ax) == 0:
-            return np.full(self.n_beams, self.max_range, dtype=np.float32)
-        cy, sy = np.cos(yaw), np.sin(yaw)
-        dx = (self._cos * cy - self._sin * sy)[:, None]  # (B, 1) beam directions, world frame
-        dy = (self._sin * cy + self._cos * sy)[:, None]
-        wx, wy = seg.ax - x, seg.ay - y  # (S,) origin → segment start
-        # ray o + t d meets segment a + s e where t = (w × e) / (d × e), s = (w × d) / (d × e)
+        c, s = np.cos(yaw), np.sin(yaw)
+        wx, wy = seg.ax - x, seg.ay - y
+        ux, uy = c * wx + s * wy, c * wy - s * wx  # segment start, body frame
+        fx, fy = c * seg.ex + s * seg.ey, c * seg.ey - s * seg.ex  # segment edge, body frame
+        start_angle = np.arctan2(uy, ux)
+        sweep = np.arctan2(ux * fy - uy * fx, ux * (ux + fx) + uy * (uy + fy))  # start → end
+        lo = np.minimum(start_angle, start_angle + sweep)
+        beam, owner = self._beams_between(lo, lo + np.abs(sweep))
+        # ray t·d meets the segment's line u + s·f at t = (u × f) / (d × f)
+        numerator = (ux * fy - uy * fx)[owner]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / (dx * seg.ey - dy * seg.ex)
-            t = (wx * seg.ey - wy * seg.ex) * inv
-            s = (wx * dy - wy * dx) * inv
-        hit = (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
-        ranges = np.where(hit, t, np.inf).min(axis=1)
+            t = numerator / (self._cos[beam] * fy[owner] - self._sin[beam] * fx[owner])
+        ranges = np.full(self.n_beams, self.max_range)
+        np.fmin.at(ranges, beam, t)  # fmin skips the NaN of a beam along a segment
         return np.clip(ranges, self.min_range, self.max_range).astype(np.float32)
+
+    def _beams_between(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Beams whose body-frame angle lies in [lo_i, hi_i] (mod 2π), intervals (S,) with
+        -π <= lo_i <= π and hi_i - lo_i < π → (beam index, interval index) pairs (P,)."""
+        wraps = np.flatnonzero((hi > np.pi) | (lo < -np.pi))
+        shift = np.where(hi[wraps] > np.pi, -2.0 * np.pi, 2.0 * np.pi)
+        lo = np.concatenate([lo, lo[wraps] + shift])
+        hi = np.concatenate([hi, hi[wraps] + shift])
+        owner = np.concatenate([np.arange(len(wraps) + len(lo) - 2 * len(wraps)), wraps])
+        first = np.ceil((lo - _ANGLE_EPS - self.angles[0]) / self._step)
+        last = np.floor((hi + _ANGLE_EPS - self.angles[0]) / self._step)
+        first = np.maximum(first, 0.0).astype(np.int64)
+        count = np.maximum(np.minimum(last, self.n_beams - 1).astype(np.int64) - first + 1, 0)
+        offset = np.cumsum(count) - count
+        beam = np.arange(count.sum()) + np.repeat(first - offset, count)
+        return beam, np.repeat(owner, count)
 
     def distance(self, x: float, y: float) -> float:
         """Exact distance from (x, y) to the nearest segment.

@@ -30,9 +30,7 @@ class LakeRenderer:
         self.metres_per_pixel = float((high[0] - low[0]) / width)
         height = int(math.ceil((high[1] - low[1]) / self.metres_per_pixel))
         self._origin = np.array([low[0], high[1]])  # world coordinates of the top-left corner
-        cols, rows = np.meshgrid(np.arange(width), np.arange(height))
-        centres = self.to_world(np.stack([rows.ravel(), cols.ravel()], axis=1) + 0.5)
-        water = lake.contains(centres).reshape(height, width)
+        water = polygon_mask(self.to_pixels(lake.shore), (height, width))
         self.background = np.where(water[..., None], WATER, LAND).astype(np.uint8)
         closed_line = np.concatenate([lake.follow_line, lake.follow_line[:1]])
         draw_polyline(self.background, self.to_pixels(closed_line), FOLLOW_LINE)
@@ -110,3 +108,19 @@ def draw_polyline(frame: np.ndarray, rows_cols: np.ndarray, color: tuple) -> Non
     fraction = (np.arange(counts.sum()) - np.repeat(first, counts)) / np.repeat(counts, counts)
     points = starts[segment] + fraction[:, None] * (ends[segment] - starts[segment])
     draw_points(frame, np.concatenate([points, rows_cols[-1:]]), color)
+
+
+def polygon_mask(rows_cols: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Scanline even-odd fill: the (H, W) bool mask of the pixels whose centres lie inside the
+    closed polygon with vertices (N, 2) in pixel coordinates (row, col)."""
+    start, end = rows_cols, np.roll(rows_cols, -1, axis=0)
+    centre_rows = np.arange(shape[0])[:, None] + 0.5  # (H, 1)
+    straddles = (start[:, 0] > centre_rows) != (end[:, 0] > centre_rows)  # (H, N)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (centre_rows - start[:, 0]) / (end[:, 0] - start[:, 0])
+    crossing = np.where(straddles, start[:, 1] + t * (end[:, 1] - start[:, 1]), np.inf)
+    # a pixel is inside when an odd number of crossings lie left of its centre
+    columns = np.arange(shape[1]) + 0.5
+    left_of = np.sort(crossing, axis=1)  # (H, N), inf last
+    count = np.stack([np.searchsorted(row, columns) for row in left_of])
+    return count % 2 == 1

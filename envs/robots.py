@@ -13,17 +13,19 @@ physics substeps of h = ``SUBSTEP_DT`` = 1/60 s. Each substep, in this order:
    Heron: ``ν = R(ψ)ᵀ V`` (body-frame velocity over ground), ``ν_r = ν - R(ψ)ᵀ c_w`` (c_w the
    world-frame current), body force ``f = (T_L + T_R - k(X_u + X_uu|u_r|) u_r,
    -k(Y_v + Y_vv|v_r|) v_r)``, torque ``n = y_T (T_R - T_L) - k(N_r + N_rr|r|) r``; pymunk gets the
-   world force ``R(ψ) f`` and the torque ``n``. Husky: ``V <- R(ψ + r⁺h) (u⁺, 0)``, ``ω <- r⁺``
-   with ``(u⁺, r⁺)`` the lagged twist, so that after the rotation of this substep the velocity is
-   along the body axis (no lateral velocity).
+   world force ``R(ψ) f`` and the torque ``n``. Husky: the force and torque that bring the
+   velocity to the lagged twist ``(u⁺, r⁺)`` in one substep, ``F = m (R(ψ + r h) (u⁺, 0) − V)/h``,
+   ``n = I (r⁺ − r)/h`` (ψ + r h is the heading once pymunk has moved the body), so that the body
+   has no lateral velocity and the contact impulses, applied after, stop it at the shore.
 4. **pymunk** ``space.step(h)`` (gravity 0, space damping 1.0 = none): positions first with the
    velocity at the start of the substep (``ψ <- ψ + ω h``, ``p <- p + V h``), then contact
    detection, then velocities (``V <- V + h F / m``, ``ω <- ω + h n / I``), then the contact
    impulses (the shore stops the robot).
 
-Without contact this gives, in the body frame, for the Heron (semi-implicit Euler):
-``ν⁺_xy = Rot(-r h) (ν_xy + h f(ν) / m)``, ``r⁺ = r + h n(ν) / I``, where ``Rot(-r h)`` re-expresses
-the world-frame velocity in the body frame rotated during the substep. This is Fossen's model with
+Without contact this gives, in the body frame, for the Heron (explicit Euler on the velocities):
+``ν⁺_xy = Rot(-r h) (ν_xy + h f(ν) / m)``, ``r⁺ = r + h n(ν) / I``, with r the yaw rate before the
+substep and ``Rot(-θ) (a, b) = (a cos θ + b sin θ, −a sin θ + b cos θ)`` re-expressing the
+world-frame velocity in the body frame rotated during the substep. This is Fossen's model with
 zero added mass (m11 = m22 = m): the rotation of the frame is exactly the Coriolis term
 ``(r v, -r u)``, so pymunk needs no explicit Coriolis force. For the Husky ``ν⁺ = (u⁺, 0, r⁺)``.
 The shore is static radius-0 segments; a contact with it during a step is reported as a collision.
@@ -142,10 +144,11 @@ class Heron(Robot):
         self,
         segments: np.ndarray,
         pose: tuple[float, float, float],
-        params: HeronParams = HeronParams(),
+        params: HeronParams | None = None,
         damping_scale: float = 1.0,
         current: tuple[float, float] = (0.0, 0.0),
     ) -> None:
+        params = params or HeronParams()
         super().__init__(
             segments, pose, params.mass, params.inertia, (params.length, params.width)
         )
@@ -189,9 +192,10 @@ class Husky(Robot):
         self,
         segments: np.ndarray,
         pose: tuple[float, float, float],
-        params: HuskyParams = HuskyParams(),
+        params: HuskyParams | None = None,
         damping_scale: float = 1.0,
     ) -> None:
+        params = params or HuskyParams()
         moment = params.mass * (params.length**2 + params.width**2) / 12.0
         super().__init__(segments, pose, params.mass, moment, (params.length, params.width))
         self.params = params

@@ -53,8 +53,8 @@ def check_action(action: Any) -> tuple[float, float]:
     if not np.isfinite(array).all():
         problem = "NaN" if np.isnan(array).any() else "inf"
         raise ValueError(f"action contains {problem}: {array.tolist()}")
-    a0, a1 = np.clip(array, -1.0, 1.0).tolist()
-    return a0, a1
+    a0, a1 = array.tolist()
+    return min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0)
 
 
 def _require(condition: bool, name: str, requirement: str, value: Any) -> None:

@@ -67,8 +67,9 @@ def make_replay(
 
     ``rb.sample()`` returns ``batch_size`` slices of ``slice_len`` consecutive steps of one
     episode each, flat: shape ``[batch_size * slice_len]``, slice after slice (use
-    :func:`sample_slices` for ``[batch_size, slice_len]``). The first step of every slice has
-    ``is_init = True``. Episodes shorter than ``slice_len`` are never sampled.
+    :func:`sample_slices` for ``[batch_size, slice_len]``). When the stored data carry
+    ``is_init`` (the env has TorchRL's ``InitTracker``), the sample has it ``True`` at the first
+    step of every slice. Episodes shorter than ``slice_len`` are never sampled.
     """
     folder = Path(folder)
     if (folder / STORAGE_DIR).exists():
@@ -115,7 +116,7 @@ def reopen_replay(
 
 def _truncate_last_step(rb: TensorDictReplayBuffer) -> None:
     """Mark the most recently written step as the (truncated) end of its episode."""
-    last = (rb.writer._cursor - 1) % rb.storage.max_size
+    last = (rb.write_count - 1) % rb.storage.max_size
     data = rb.storage._storage
     for key in (("next", "truncated"), ("next", "done")):
         if key in data.keys(include_nested=True):

@@ -50,18 +50,18 @@ def make_pair(robot: str, damping_scale: float, current_speed: float):
 @pytest.mark.parametrize("condition", list(CONDITIONS))
 @pytest.mark.parametrize("robot", ["heron", "husky"])
 def test_open_loop_matches_the_simulator(robot, condition):
-    sims_models = [make_pair(robot, *CONDITIONS[condition]) for _ in range(3)]
-    model = sims_models[0][1]
+    pairs = [make_pair(robot, *CONDITIONS[condition]) for _ in range(3)]
+    sims, model = [sim for sim, _ in pairs], pairs[0][1]  # 3 robots, one batched model
     rng = np.random.default_rng(7)
     actions = np.repeat(rng.uniform(-1, 1, (STEPS // HOLD, 3, 2)), HOLD, axis=0)
     state, belief = model.initial(torch.Size([3]))
     simulated, predicted = [], []
     with torch.no_grad():
         for action in actions:
-            for (sim, _), a in zip(sims_models, action):
+            for sim, a in zip(sims, action, strict=True):
                 sim.step(*a)
             _, _, state, belief = model.prior_step(state, belief, torch.from_numpy(action).float())
-            simulated.append([sim.body_velocity for sim, _ in sims_models])
+            simulated.append([sim.body_velocity for sim in sims])
             predicted.append(state.numpy())
     simulated, predicted = np.array(simulated), np.array(predicted)
     assert np.abs(simulated).max(axis=(0, 1))[[0, 2]].min() > 0.5, "the robots barely moved"
@@ -133,7 +133,8 @@ def test_piecewise_linear_is_numpy_interp():
     interp = PiecewiseLinear(p.thrust_cmd, p.thrust_newton).double()
     x = torch.cat([torch.linspace(-1.3, 1.3, 501, dtype=torch.float64), torch.tensor(p.thrust_cmd)])
     expected = np.interp(x.numpy(), p.thrust_cmd, p.thrust_newton)
-    np.testing.assert_allclose(interp(x.reshape(2, -1)).reshape(-1).numpy(), expected, atol=1e-5)  # float32 map
+    mapped = interp(x.reshape(2, -1)).reshape(-1).numpy()
+    np.testing.assert_allclose(mapped, expected, atol=1e-5)  # the map is stored in float32
     x = torch.tensor([0.1, 0.5, 1.2], requires_grad=True)
     (grad,) = torch.autograd.grad(interp(x.double()).sum(), x)
     assert grad.tolist() == pytest.approx([11.2, 58.8, 0.0])

@@ -95,16 +95,18 @@ def test_reopen_without_save_fails(tmp_path):
         reopen_replay(tmp_path, capacity=500)
 
 
-def test_round_trip_through_the_folder(tmp_path):
+@pytest.mark.parametrize("prefetch", [None, 2])
+def test_round_trip_through_the_folder(tmp_path, prefetch):
     folder = tmp_path / "replay"
-    rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    opts = dict(capacity=1000, slice_len=SLICE, batch_size=BATCH, prefetch=prefetch)
+    rb = make_replay(folder, **opts)
     rb.extend(episode_steps(0, 200))
     rb.extend(episode_steps(1, 80, ends=False))  # a run killed mid-episode
     assert save_replay(rb) == folder
     before = rb.storage[:280].clone()
     del rb
 
-    reopened = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    reopened = reopen_replay(folder, **opts)
     assert len(reopened) == 280
     stored = reopened.storage[:280]
     for key in ("laser", "proprio", "action", ("next", "reward"), "episode"):
@@ -120,7 +122,7 @@ def test_round_trip_through_the_folder(tmp_path):
         assert_slices_within_episodes(sample_slices(reopened))
 
     save_replay(reopened)
-    again = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    again = reopen_replay(folder, **opts)
     assert len(again) == 400
     assert torch.equal(again.storage[280:400]["episode"], torch.full((120,), 2))
 

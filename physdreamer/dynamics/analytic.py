@@ -54,12 +54,24 @@ class PiecewiseLinear(nn.Module):
         return self.intercept[segment] + self.slope[segment] * x
 
 
-def rotate_by_minus(
-    angle: torch.Tensor, a: torch.Tensor, b: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Components of the vector ``(a, b)`` in a frame turned by ``angle``: ``Rot(−angle)(a, b)``."""
-    cos, sin = torch.cos(angle), torch.sin(angle)
-    return cos * a + sin * b, cos * b - sin * a
+class FrameTurn(nn.Module):
+    """Re-express body-frame vectors in the frame turned by ``angle`` (pymunk turns the heading
+    after integrating the world-frame velocity): ``(a, b, c) -> (a cos + b sin, b cos − a sin,
+    c)`` for the planar part ``(a, b)``; the last ``dim − 2`` components are kept."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        planar = torch.zeros(dim, dim)
+        planar[0, 0] = planar[1, 1] = 1.0
+        perpendicular = torch.zeros(dim, dim)  # x @ perpendicular = (b, −a, 0, ...)
+        perpendicular[1, 0], perpendicular[0, 1] = 1.0, -1.0
+        self.register_buffer("planar", planar)
+        self.register_buffer("perpendicular", perpendicular)
+
+    def forward(self, x: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+        """``x [*B, dim]``, ``angle [*B, 1]`` -> ``[*B, dim]``."""
+        turned = torch.addcmul(x, torch.cos(angle) - 1.0, x @ self.planar)
+        return torch.addcmul(turned, torch.sin(angle), x @ self.perpendicular)
 
 
 class AnalyticDynamics(DynamicsModel):
@@ -86,15 +98,17 @@ class AnalyticDynamics(DynamicsModel):
 
 
 class AnalyticHeronDynamics(AnalyticDynamics):
-    """Heron USV: Fossen 3-DOF relative to a constant current, zero added mass (DESIGN §3).
+    """Heron USV: Fossen 3-DOF relative to a constant current, zero added mass (DESIGN §3):
+    ``ν̇_r = M⁻¹(B T − D(ν_r) ν_r)`` with T = (T_L, T_R) the lagged thrust, B the thruster
+    allocation (surge T_L + T_R, yaw y_T (T_R − T_L)), ``D = k diag(linear + quadratic |ν_r|)``.
 
     ``belief [*B, 4]`` = (slewed command L, R; lagged thrust L, R in N), plus, when a current is
     modelled (``current_speed > 0``), the current's velocity in the body frame ``(c_u, c_v)``
     (``[*B, 6]``), which turns with ``−r h`` every substep. ``current_direction`` (rad) is the
     current's direction relative to the robot's heading at the start (``initial``): the model
     knows no world frame, so for the simulator's world-frame direction β and a start heading ψ0
-    pass ``β − ψ0``. ``damping_scale`` scales both damping matrices. A zero belief (a slice that
-    starts from zero latents) means: thrusters idle, and no current.
+    pass ``β − ψ0``. ``damping_scale`` (k) scales both damping matrices. A zero belief means:
+    thrusters idle and no current; use ``initial`` to start with the current.
     """
 
     def __init__(
@@ -117,20 +131,20 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         self.has_current = current_speed > 0
         self.belief_dim = 6 if self.has_current else 4
         self.thrust_map = PiecewiseLinear(p.thrust_cmd, p.thrust_newton)
-        self.register_buffer(
-            "initial_current",
-            torch.tensor(
-                [current_speed * math.cos(current_direction),
-                 current_speed * math.sin(current_direction)]
-            ),
-        )
+        self.turn = FrameTurn(3)
         self._slew = p.slew_per_substep
         self._alpha = lag_gain(p.thrust_lag)
-        self._h_over_m = SUBSTEP_DT / p.mass
-        self._h_over_i = SUBSTEP_DT / p.inertia
-        self._arm = p.thruster_y
-        self._linear = tuple(damping_scale * d for d in p.linear_damping)
-        self._quadratic = tuple(damping_scale * d for d in p.quadratic_damping)
+        arm = p.thruster_y
+        self.register_buffer("allocation", torch.tensor([[1.0, 0.0, -arm], [1.0, 0.0, arm]]))
+        self.register_buffer("linear_damping", damping_scale * torch.tensor(p.linear_damping))
+        self.register_buffer(
+            "quadratic_damping", damping_scale * torch.tensor(p.quadratic_damping)
+        )
+        self.register_buffer(
+            "step_over_mass", SUBSTEP_DT / torch.tensor([p.mass, p.mass, p.inertia])
+        )
+        direction = torch.tensor([math.cos(current_direction), math.sin(current_direction)])
+        self.register_buffer("initial_current", current_speed * direction)
 
     def initial(self, batch_shape: torch.Size, device: torch.device | None = None):
         """Zero velocity, idle thrusters, and the configured current (if any) in the body
@@ -145,32 +159,21 @@ class AnalyticHeronDynamics(AnalyticDynamics):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(state [*B, 3], belief [*B, belief_dim], action [*B, 2] = (left, right))`` ->
         ``(next state, std, next state, next belief)``."""
-        (xu, yv, nr), (xuu, yvv, nrr) = self._linear, self._quadratic
-        u, v, r = state.unbind(-1)
-        command, thrust = belief[..., 0:2], belief[..., 2:4]
-        if self.has_current:
-            current_u, current_v = belief[..., 4], belief[..., 5]
+        nu, command, thrust = state, belief[..., 0:2], belief[..., 2:4]
+        if self.has_current:  # (c_u, c_v, 0): no yaw component
+            current = nn.functional.pad(belief[..., 4:6], (0, 1))
         for _ in range(SUBSTEPS):
             command = command + (action - command).clamp(-self._slew, self._slew)
-            thrust = thrust + self._alpha * (self.thrust_map(command) - thrust)
-            left, right = thrust.unbind(-1)
-            u_r, v_r = (u - current_u, v - current_v) if self.has_current else (u, v)
-            force_u = left + right - (xu + xuu * u_r.abs()) * u_r
-            force_v = -(yv + yvv * v_r.abs()) * v_r
-            torque = self._arm * (right - left) - (nr + nrr * r.abs()) * r
-            turn = r * SUBSTEP_DT
-            u, v = rotate_by_minus(
-                turn, u + self._h_over_m * force_u, v + self._h_over_m * force_v
-            )
+            thrust = thrust.lerp(self.thrust_map(command), self._alpha)
+            nu_r = nu - current if self.has_current else nu
+            damping = torch.addcmul(self.linear_damping, self.quadratic_damping, nu_r.abs()) * nu_r
+            turn = nu[..., 2:] * SUBSTEP_DT
+            nu = torch.addcmul(nu, thrust @ self.allocation - damping, self.step_over_mass)
+            nu = self.turn(nu, turn)
             if self.has_current:
-                current_u, current_v = rotate_by_minus(turn, current_u, current_v)
-            r = r + self._h_over_i * torque
-        next_state = torch.stack((u, v, r), -1)
-        parts = [command, thrust]
-        if self.has_current:
-            parts.append(torch.stack((current_u, current_v), -1))
-        next_belief = torch.cat(parts, -1)
-        return next_state, self.std.expand_as(next_state), next_state, next_belief
+                current = self.turn(current, turn)
+        parts = (command, thrust, current[..., :2]) if self.has_current else (command, thrust)
+        return nu, self.std.expand_as(nu), nu, torch.cat(parts, -1)
 
 
 class AnalyticHuskyDynamics(AnalyticDynamics):

@@ -1,0 +1,57 @@
+"""Latent imagination (paper §3 "Learning behaviors"): from posterior latents, roll the actor
+through the dynamics prior (physics engine) and the environment prior (renderer).
+
+One code path for every slot (learned, frozen, analytic) and for the single-RSSM baselines: the
+world model's :meth:`~physdreamer.world_model.WorldModel.imagine_step` does the wiring. The loop
+allocates no TensorDict: it carries plain tensors, draws all its noise up front and stacks the
+trajectory once at the end.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from physdreamer.models import TanhNormalActor
+from physdreamer.world_model import WorldModel
+
+
+def imagine(
+    start: TensorDictBase, actor: TanhNormalActor, world_model: WorldModel, horizon: int
+) -> TensorDict:
+    """Imagine ``horizon`` steps from each latent of ``start [N]`` (``("env" | "dyn", "state" |
+    "belief")``, and ``("dyn", "post_mean")``, whose decoding is the start's ``x_hat``).
+
+    The actor reads stop-gradient features and samples (reparameterised), so gradients reach it
+    only through the transitions, as in Dreamer v1. Returns a TensorDict ``[N, horizon]``:
+    ``"feature" [N, H, F]`` of the latents after each action, ``"action" [N, H, A]`` and, with a
+    dynamics slot, ``"proprio" [N, H, X]`` (their ``x_hat``).
+    """
+    if horizon < 2:
+        raise ValueError(f"horizon must be >= 2, got {horizon}")
+    start = start.reshape(-1)
+    latent = world_model.latent_parts(start)
+    dynamics = world_model.dynamics
+    x_hat = None
+    if dynamics is not None:
+        x_hat = dynamics.decode(start.get(("dyn", "post_mean")), start.get(("dyn", "belief")))
+    num = start.batch_size[0]
+    device = latent[0].device
+    env_noise = torch.randn(horizon, num, world_model.env_rssm.state_dim, device=device)
+    action_noise = torch.randn(horizon, num, actor.action_dim, device=device)
+    feature = torch.cat(latent, -1)
+    features, actions, x_hats = [], [], []
+    for h in range(horizon):
+        action = actor.sample(feature.detach(), action_noise[h])
+        latent, x_hat = world_model.imagine_step(latent, x_hat, action, env_noise[h])
+        feature = torch.cat(latent, -1)
+        features.append(feature)
+        actions.append(action)
+        x_hats.append(x_hat)
+    out = TensorDict(
+        feature=torch.stack(features, 1), action=torch.stack(actions, 1),
+        batch_size=[num, horizon],
+    )
+    if dynamics is not None:
+        out["proprio"] = torch.stack(x_hats, 1)
+    return out

@@ -1,0 +1,173 @@
+"""Optimisation: one full update of an agent (world model, the learned dynamics on its slower
+schedule, actor, value) and the stand-alone pretraining of a learned dynamics model.
+
+Each objective has its own Adam and grad-norm clip (DESIGN §4). The world-model pass happens
+first; imagination starts from its detached posteriors, so no actor gradient can reach the
+world model (``ActorLoss`` also holds world model and value out of its graph).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+from tqdm.auto import tqdm
+
+from physdreamer.dynamics.learned import LearnedDynamics
+from physdreamer.losses import DynamicsLoss
+
+OPTIMIZERS = ("model", "dynamics", "actor", "value")
+
+
+def clipped_step(
+    optimizer: torch.optim.Optimizer, params: list[nn.Parameter], loss: torch.Tensor, clip: float
+) -> torch.Tensor:
+    """Zero grads, backprop ``loss``, clip the grad norm of ``params`` to ``clip``, step; returns
+    the norm before clipping (a tensor: no sync)."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    norm = nn.utils.clip_grad_norm_(params, clip, foreach=True)
+    optimizer.step()
+    return norm
+
+
+def _sum_losses(losses: TensorDict) -> torch.Tensor:
+    return sum(v for k, v in losses.items() if k.startswith("loss_"))
+
+
+def _to_floats(metrics: dict[str, torch.Tensor]) -> dict[str, float]:
+    """One sync for all metrics."""
+    values = torch.stack([v.detach().float().reshape(()) for v in metrics.values()]).tolist()
+    return dict(zip(metrics, values))
+
+
+def _adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam | None:
+    params = list(params)
+    return torch.optim.Adam(params, lr=lr) if params else None
+
+
+class Learner:
+    """Trains ``agent`` (a PhysDreamer or Dreamer agent).
+
+    ``dynamics_train_every`` / ``dynamics_train_steps``: a trainable (learned) dynamics slot runs
+    ``dynamics_train_steps`` updates of its own after every ``dynamics_train_every``-th update.
+    ``train_env_model=False`` (transfer): encoder, environment RSSM and laser decoder are in no
+    optimizer and run without gradient; the reward head trains iff ``train_reward``.
+    """
+
+    def __init__(
+        self, agent: nn.Module, *, model_lr: float = 6e-4, actor_lr: float = 8e-5,
+        value_lr: float = 8e-5, dynamics_lr: float = 2e-4, grad_clip: float = 100.0,
+        dynamics_train_every: int = 10, dynamics_train_steps: int = 50,
+        train_env_model: bool = True, train_reward: bool = True,
+    ) -> None:
+        if dynamics_train_every < 1 or dynamics_train_steps < 0:
+            raise ValueError(
+                f"need dynamics_train_every >= 1 and dynamics_train_steps >= 0, got "
+                f"{dynamics_train_every}, {dynamics_train_steps}"
+            )
+        self.agent, self.grad_clip = agent, grad_clip
+        self.dynamics_train_every, self.dynamics_train_steps = dynamics_train_every, dynamics_train_steps
+        world_model = agent.world_model
+        self.world_model_loss, self.actor_loss, self.value_loss = agent.losses(train_env_model)
+        model_params = world_model.env_model_parameters() if train_env_model else []
+        if train_reward:
+            model_params += list(world_model.reward_head.parameters())
+        dynamics = agent.dynamics
+        self.trains_dynamics = dynamics is not None and dynamics.trainable
+        self.dynamics_loss = (
+            DynamicsLoss(dynamics, free_nats=agent.free_nats_dyn) if self.trains_dynamics else None
+        )
+        self.params = {
+            "model": model_params,
+            "dynamics": list(dynamics.parameters()) if self.trains_dynamics else [],
+            "actor": list(agent.actor.parameters()),
+            "value": list(agent.value.parameters()),
+        }
+        lrs = {"model": model_lr, "dynamics": dynamics_lr, "actor": actor_lr, "value": value_lr}
+        self.optimizers = {name: _adam(self.params[name], lrs[name]) for name in OPTIMIZERS}
+        self.num_updates = 0
+        self.num_dynamics_updates = 0
+
+    def _step(self, name: str, loss: torch.Tensor) -> torch.Tensor:
+        return clipped_step(self.optimizers[name], self.params[name], loss, self.grad_clip)
+
+    def update(
+        self, batch: TensorDict, dynamics_batches: Callable[[], TensorDict] | None = None
+    ) -> dict[str, float]:
+        """One full update on a replay slice ``batch [B, T]``; the scheduled dynamics updates
+        draw from ``dynamics_batches`` (default: ``batch`` again). Returns float metrics:
+        ``loss_*`` of each objective (dynamics ones averaged over its steps, present only on
+        updates that ran them) and ``grad_norm_*``."""
+        metrics: dict[str, torch.Tensor] = {}
+        model_losses, latents = self.world_model_loss(batch)
+        metrics.update(model_losses.items())
+        if self.optimizers["model"] is not None:
+            metrics["grad_norm_model"] = self._step("model", _sum_losses(model_losses))
+        self.num_updates += 1
+        if self.trains_dynamics and self.num_updates % self.dynamics_train_every == 0:
+            metrics.update(self._train_dynamics(dynamics_batches or (lambda: batch)))
+        actor_losses, trajectory = self.actor_loss(latents)
+        metrics["grad_norm_actor"] = self._step("actor", actor_losses["loss_actor"])
+        value_losses = self.value_loss(trajectory)
+        metrics["grad_norm_value"] = self._step("value", value_losses["loss_value"])
+        metrics.update(actor_losses.items())
+        metrics.update(value_losses.items())
+        return _to_floats(metrics)
+
+    def _train_dynamics(self, sample: Callable[[], TensorDict]) -> dict[str, torch.Tensor]:
+        history = []
+        for _ in range(self.dynamics_train_steps):
+            losses = self.dynamics_loss(sample())
+            self._step("dynamics", _sum_losses(losses))
+            self.num_dynamics_updates += 1
+            history.append(losses.detach())
+        if not history:
+            return {}
+        return dict(torch.stack(history).mean(0).items())
+
+    def state_dict(self) -> dict:
+        """Optimiser states and counters (the modules are saved with ``agent.state_dict()``)."""
+        return {
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items() if o is not None},
+            "num_updates": self.num_updates,
+            "num_dynamics_updates": self.num_dynamics_updates,
+        }
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        expected = {k for k, o in self.optimizers.items() if o is not None}
+        saved = set(state_dict["optimizers"])
+        if saved != expected:
+            raise ValueError(f"learner state has optimizers {sorted(saved)}, expected {sorted(expected)}")
+        for name in expected:
+            self.optimizers[name].load_state_dict(state_dict["optimizers"][name])
+        self.num_updates = int(state_dict["num_updates"])
+        self.num_dynamics_updates = int(state_dict["num_dynamics_updates"])
+
+
+def pretrain_dynamics(
+    dynamics: LearnedDynamics, sample: Callable[[], TensorDict], steps: int, lr: float = 2e-4,
+    grad_clip: float = 100.0, progress: bool = True, free_nats: float = 1.5,
+) -> list[dict[str, float]]:
+    """Train ``dynamics`` alone for ``steps`` updates on slices drawn from ``sample()`` (replay of
+    any policy's data); returns each step's ``loss_dyn_kl`` / ``loss_dyn_reco``."""
+    if not dynamics.trainable:
+        raise ValueError("pretrain_dynamics needs a trainable (learned, not frozen) dynamics model")
+    loss = DynamicsLoss(dynamics, free_nats=free_nats)
+    params = list(dynamics.parameters())
+    optimizer = torch.optim.Adam(params, lr=lr)
+    history = []
+    bar = tqdm(range(steps), desc="dynamics", disable=not progress)
+    for step in bar:
+        losses = loss(sample())
+        clipped_step(optimizer, params, _sum_losses(losses), grad_clip)
+        history.append(losses.detach())
+        if progress and step % 100 == 0:
+            bar.set_postfix(loss=float(_sum_losses(losses)))
+    if not history:
+        return []
+    stacked = torch.stack(history)
+    columns = {k: v.tolist() for k, v in stacked.items()}
+    return [{k: values[i] for k, values in columns.items()} for i in range(steps)]

@@ -1,0 +1,69 @@
+"""The acting policy: a TensorDict module that filters the world model's posteriors online from
+(laser, proprio, previous action and proprio) and acts; and the env transform that carries its
+recurrent keys.
+
+Keys: reads ``laser``, ``proprio``, ``is_init`` (TorchRL ``InitTracker``) and the recurrent
+TensorDict ``"recurrent"`` (``("env" | "dyn", "state" | "belief")``, ``"action"``, ``"proprio"``:
+the previous ones); writes ``action`` and ``("next", "recurrent")``, which TorchRL's
+``step_mdp`` moves to the root for the next step. The ``TensorDictPrimer`` of :func:`make_primer`
+zeroes the recurrent keys at every reset; the policy also re-initialises them where
+``is_init`` is True, so a batch of envs with partial resets is handled too.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import Compose, InitTracker, TensorDictPrimer, Transform
+
+from physdreamer.models import TanhNormalActor
+from physdreamer.world_model import WorldModel
+
+RECURRENT = "recurrent"
+
+
+def _recurrent_leaves(world_model: WorldModel) -> dict[tuple[str, ...], int]:
+    initial = world_model.initial_recurrent(torch.Size([]))
+    return {key: initial.get(key).shape[-1] for key in initial.keys(True, True)}
+
+
+class FilterPolicy(TensorDictModuleBase):
+    """``td -> td`` with ``action`` in ``[-1, 1]^A`` (see module doc). ``explore``: sample the
+    actor and add ``N(0, noise^2)``, clipped; else the actor's mode. Runs without gradient."""
+
+    def __init__(
+        self, world_model: WorldModel, actor: TanhNormalActor, *, explore: bool, noise: float = 0.0
+    ) -> None:
+        super().__init__()
+        self.world_model, self.actor, self.explore, self.noise = world_model, actor, explore, noise
+        leaves = [(RECURRENT, *key) for key in _recurrent_leaves(world_model)]
+        self.in_keys = ["laser", "proprio", "is_init", *leaves]
+        self.out_keys = ["action", *(("next", *key) for key in leaves)]
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        proprio = tensordict.get("proprio")
+        latent = self.world_model.filter_step(
+            tensordict.get(RECURRENT), tensordict.get("laser"), proprio, tensordict.get("is_init")
+        )
+        feature = self.world_model.feature(latent)
+        if self.explore:
+            action = self.actor.sample(feature)
+            if self.noise > 0:
+                action = (action + self.noise * torch.randn_like(action)).clamp(-1.0, 1.0)
+        else:
+            action = self.actor.mode(feature)
+        latent.set("action", action)
+        latent.set("proprio", proprio)
+        tensordict.set("action", action)
+        tensordict.set(("next", RECURRENT), latent)
+        return tensordict
+
+
+def make_primer(world_model: WorldModel) -> Transform:
+    """``Compose(InitTracker(), TensorDictPrimer(recurrent keys, zeros))`` for a TorchRL env."""
+    specs = Composite({(RECURRENT, *key): Unbounded(shape=(size,)) for key, size in
+                       _recurrent_leaves(world_model).items()})
+    return Compose(InitTracker(), TensorDictPrimer(specs, default_value=0.0, expand_specs=True))

@@ -1,0 +1,231 @@
+"""The world model: environment RSSM (+ laser encoder / decoder), the dynamics slot and the
+reward head; and, with no dynamics slot, the single-RSSM Dreamer baselines.
+
+Timing (DESIGN §4). A replay slice is a TensorDict ``[B, T]`` in TorchRL's convention: root
+``laser``/``proprio`` are ``o_t``/``x_t``, ``action`` is ``a_t`` (taken after observing them),
+``("next", "reward")`` is ``r_{t+1}``, ``is_init`` marks ``t`` as an episode's first step. The
+filter runs over the ``K = T + 1`` observations of the slice, ``k = 0..T``:
+
+* ``o_k, x_k`` = root ``laser, proprio`` at ``t = k`` for ``k < T``; ``("next", ...)`` at
+  ``t = T - 1`` for ``k = T``;
+* environment prior for ``k`` consumes ``(S_env_{k-1}, x_{k-1})`` (the baselines: ``a_{k-1}``);
+  its posterior corrects with ``embed(o_k)`` (``dreamer_proprio``: ``[embed(o_k), x_k]``);
+* dynamics prior for ``k`` consumes ``(S_dyn_{k-1}, a_{k-1})``, its posterior corrects with ``x_k``;
+* a reset — ``k = 0`` (every slice starts from the initial latent) or ``is_init[k]`` — replaces
+  ``S_{k-1}``, ``x_{k-1}`` and ``a_{k-1}`` by the initial latent and zeros;
+* reward ``r_{t+1}`` is predicted from ``S_{k = t+1}`` (terms whose ``k`` is a reset are masked).
+
+The acting policy (``policy.py``) runs the same step online: at an episode start it filters
+``o_0`` from the initial latent with zero inputs, exactly as the ``k = 0`` step does here.
+Latent TensorDicts use the keys ``("env" | "dyn", "state" | "belief")`` and ``"proprio"``.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+
+from physdreamer.dynamics.base import DynamicsModel
+from physdreamer.models import LaserDecoder, LaserEncoder, inverse_range
+from physdreamer.rssm import RSSM, filter_sequence
+
+ENV_INPUTS = ("proprio", "action")
+REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
+X_HAT_TIMINGS = ("previous", "current")
+
+
+def check_finite(batch: TensorDictBase, keys: list[NestedKey]) -> None:
+    """Raise ValueError naming the first of ``keys`` holding a NaN or an infinity (one sync)."""
+    finite = torch.stack([torch.isfinite(batch.get(key)).all() for key in keys])
+    if not bool(finite.all()):
+        bad = keys[int((~finite).nonzero()[0])]
+        raise ValueError(f"non-finite values (NaN or inf) in batch key {bad!r}")
+
+
+def reset_mask(batch: TensorDictBase) -> torch.Tensor:
+    """``keep [B, T + 1]`` bool: False at ``k = 0`` and where ``is_init[k]`` (see module doc)."""
+    batch_size, steps = batch.batch_size
+    keep = torch.ones(batch_size, steps + 1, dtype=torch.bool, device=batch.device)
+    keep[:, 0] = False
+    is_init = batch.get("is_init", None)
+    if is_init is not None:
+        keep[:, 1:steps] = ~is_init.reshape(batch_size, steps)[:, 1:]
+    return keep
+
+
+def observed_sequence(batch: TensorDictBase, key: str) -> torch.Tensor:
+    """``o_k`` / ``x_k`` for ``k = 0..T``: root ``key`` then the last ``("next", key)``."""
+    return torch.cat([batch.get(key), batch.get(("next", key))[:, -1:]], 1)
+
+
+def previous_sequence(batch: TensorDictBase, key: str) -> torch.Tensor:
+    """``u_{k-1}`` for ``k = 0..T``: zeros then root ``key`` (zeroed at resets by the filters)."""
+    value = batch.get(key)
+    return torch.cat([torch.zeros_like(value[:, :1]), value], 1)
+
+
+class WorldModel(nn.Module):
+    """Encoder, environment RSSM, laser decoder, reward head and the dynamics slot.
+
+    ``env_input``: what the environment transition consumes ("proprio": PhysDreamer, needs a
+    dynamics slot; "action": the baselines). ``embed_proprio``: append ``x`` to the laser
+    embedding (``dreamer_proprio``). ``reward_input``: "env_and_dyn" (``[S_env, sg(S_dyn)]``),
+    "env_and_x" (``[S_env, x]``) or "env" (baselines). ``x_hat_timing``: in imagination the
+    environment transition to ``k+1`` consumes ``x_hat_k`` ("previous", the paper's Eq. 3) or
+    ``x_hat_{k+1}`` ("current"); ``x_hat`` is decoded from the dynamics prior's mean.
+    """
+
+    def __init__(
+        self, encoder: LaserEncoder, env_rssm: RSSM, laser_decoder: LaserDecoder,
+        reward_head: nn.Module, dynamics: DynamicsModel | None, *, action_dim: int,
+        proprio_dim: int = 3, env_input: str = "proprio", embed_proprio: bool = False,
+        reward_input: str = "env_and_dyn", x_hat_timing: str = "previous",
+    ) -> None:
+        super().__init__()
+        _check_choice("env_input", env_input, ENV_INPUTS)
+        _check_choice("reward_input", reward_input, REWARD_INPUTS)
+        _check_choice("x_hat_timing", x_hat_timing, X_HAT_TIMINGS)
+        baseline = dynamics is None
+        if baseline != (env_input == "action") or baseline != (reward_input == "env"):
+            raise ValueError(
+                "a dynamics slot needs env_input='proprio' and a reward_input other than 'env'; "
+                "without one (Dreamer baselines) use env_input='action', reward_input='env'"
+            )
+        self.encoder, self.env_rssm, self.laser_decoder = encoder, env_rssm, laser_decoder
+        self.reward_head, self.dynamics = reward_head, dynamics
+        self.action_dim, self.proprio_dim = action_dim, proprio_dim
+        self.env_input, self.embed_proprio = env_input, embed_proprio
+        self.reward_input, self.x_hat_timing = reward_input, x_hat_timing
+
+    @property
+    def env_feature_dim(self) -> int:
+        return self.env_rssm.feature_dim
+
+    @property
+    def feature_dim(self) -> int:
+        """Size of ``[S_env, S_dyn]``, what the actor and the value read."""
+        dyn = 0 if self.dynamics is None else self.dynamics.feature_dim
+        return self.env_feature_dim + dyn
+
+    def env_model_parameters(self) -> list[nn.Parameter]:
+        """Encoder, environment RSSM and laser decoder (not the reward head, not the slot)."""
+        modules = (self.encoder, self.env_rssm, self.laser_decoder)
+        return [p for m in modules for p in m.parameters()]
+
+    # ---- features and reward ----------------------------------------------------------------
+    def latent_parts(self, latent: TensorDictBase) -> tuple[torch.Tensor, ...]:
+        """``(env state, env belief[, dyn state, dyn belief])`` of a latent TensorDict."""
+        groups = ("env",) if self.dynamics is None else ("env", "dyn")
+        return tuple(latent.get((g, part)) for g in groups for part in ("state", "belief"))
+
+    def feature(self, latent: TensorDictBase) -> torch.Tensor:
+        """``[S_env state, S_env belief, S_dyn state, S_dyn belief]`` ``[*B, feature_dim]``."""
+        return torch.cat(self.latent_parts(latent), -1)
+
+    def predict_reward(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
+        """Mean reward ``[*B, 1]`` (a deterministic head) from ``feature [*B, F]`` and, for
+        ``reward_input="env_and_x"``, ``proprio [*B, X]``. In the world-model loss the dynamics
+        features come from a no-grad filter, which is the ``sg(S_dyn)`` of DESIGN §4."""
+        if self.reward_input == "env_and_dyn":
+            return self.reward_head(feature)
+        env_feature = feature[..., : self.env_feature_dim]
+        if self.reward_input == "env":
+            return self.reward_head(env_feature)
+        return self.reward_head(torch.cat([env_feature, proprio], -1))
+
+    def predict_laser(self, feature: torch.Tensor) -> torch.Tensor:
+        """Mean of ``1/r - 0.5`` ``[*B, L]`` from the environment part of ``feature``."""
+        return self.laser_decoder(feature[..., : self.env_feature_dim])
+
+    def laser_target(self, laser: torch.Tensor) -> torch.Tensor:
+        """What :meth:`predict_laser` reconstructs: the encoder's view of ``laser [*B, L]``."""
+        return inverse_range(laser, self.encoder.min_range)
+
+    # ---- filtering ------------------------------------------------------------------------
+    def _embed(self, laser: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        embed = self.encoder(laser)
+        return torch.cat([embed, proprio], -1) if self.embed_proprio else embed
+
+    def observe(self, batch: TensorDictBase) -> TensorDict:
+        """Filter both RSSMs over a replay slice ``[B, T]``; returns a TensorDict ``[B, T + 1]``
+        with ``("env" | "dyn", key)`` for ``key`` in :data:`rssm.SEQUENCE_KEYS`, ``"laser"``,
+        ``"proprio"`` (the observed ``o_k, x_k``) and ``"keep"``. The dynamics slot is filtered
+        without gradient: it is trained separately (``DynamicsLoss``)."""
+        keep = reset_mask(batch)
+        laser, proprio = observed_sequence(batch, "laser"), observed_sequence(batch, "proprio")
+        prev_action = previous_sequence(batch, "action")
+        env_inputs = previous_sequence(batch, "proprio") if self.env_input == "proprio" else prev_action
+        out = TensorDict(
+            env=self.env_rssm.observe(self._embed(laser, proprio), env_inputs, keep),
+            laser=laser, proprio=proprio, keep=keep, batch_size=keep.shape,
+        )
+        if self.dynamics is not None:
+            with torch.no_grad():
+                out["dyn"] = filter_sequence(self.dynamics, proprio, prev_action, keep)
+        return out
+
+    def initial_recurrent(self, batch_shape: torch.Size, device=None) -> TensorDict:
+        """The online filter's state before an episode: initial latents and zero previous
+        ``"action"``/``"proprio"``."""
+        state, belief = self.env_rssm.initial(batch_shape, device)
+        out = TensorDict(env=dict(state=state, belief=belief), batch_size=batch_shape, device=device)
+        if self.dynamics is not None:
+            state, belief = self.dynamics.initial(batch_shape, device)
+            out["dyn"] = dict(state=state, belief=belief)
+        out["action"] = torch.zeros(*batch_shape, self.action_dim, device=device)
+        out["proprio"] = torch.zeros(*batch_shape, self.proprio_dim, device=device)
+        return out
+
+    def filter_step(
+        self, recurrent: TensorDictBase, laser: torch.Tensor, proprio: torch.Tensor,
+        is_init: torch.Tensor,
+    ) -> TensorDict:
+        """One online filter step (step ``k`` of :meth:`observe`). ``recurrent`` (layout of
+        :meth:`initial_recurrent`) holds ``S_{k-1}`` and the previous action and proprio;
+        ``laser [*B, L]``, ``proprio [*B, X]``, ``is_init [*B, 1]``. Returns the latent ``S_k``
+        (``"env"``, ``"dyn"``)."""
+        batch_shape = recurrent.batch_size
+        initial = self.initial_recurrent(batch_shape, recurrent.device)
+        recurrent = initial.where(is_init.reshape(batch_shape), recurrent)
+        _, _, _, belief = self.env_rssm.prior_step(
+            recurrent.get(("env", "state")), recurrent.get(("env", "belief")),
+            recurrent.get(self.env_input),
+        )
+        _, _, state = self.env_rssm.posterior_step(belief, self._embed(laser, proprio))
+        out = TensorDict(env=dict(state=state, belief=belief), batch_size=batch_shape)
+        if self.dynamics is not None:
+            _, _, _, dyn_belief = self.dynamics.prior_step(
+                recurrent.get(("dyn", "state")), recurrent.get(("dyn", "belief")),
+                recurrent.get("action"),
+            )
+            _, _, dyn_state = self.dynamics.posterior_step(dyn_belief, proprio)
+            out["dyn"] = dict(state=dyn_state, belief=dyn_belief)
+        return out
+
+    # ---- imagination ----------------------------------------------------------------------
+    def imagine_step(
+        self, latent: tuple[torch.Tensor, ...], x_hat: torch.Tensor | None, action: torch.Tensor,
+        env_noise: torch.Tensor,
+    ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor | None]:
+        """One imagined step: the dynamics prior with ``action [N, A]`` is the physics engine,
+        the environment prior the renderer. ``latent`` = :meth:`latent_parts`; ``x_hat [N, X]``
+        decoded for the current latent (None for the baselines); ``env_noise [N, stoch]``.
+        Returns the next latent and its ``x_hat``."""
+        env_state, env_belief = latent[:2]
+        if self.dynamics is None:
+            _, _, env_state, env_belief = self.env_rssm.prior_step(
+                env_state, env_belief, action, env_noise
+            )
+            return (env_state, env_belief), None
+        dyn_mean, _, dyn_state, dyn_belief = self.dynamics.prior_step(*latent[2:], action)
+        next_x_hat = self.dynamics.decode(dyn_mean, dyn_belief)
+        env_in = x_hat if self.x_hat_timing == "previous" else next_x_hat
+        _, _, env_state, env_belief = self.env_rssm.prior_step(env_state, env_belief, env_in, env_noise)
+        return (env_state, env_belief, dyn_state, dyn_belief), next_x_hat
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")

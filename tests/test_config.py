@@ -1,0 +1,76 @@
+"""Every robot × perturbation × agent × dynamics composes and instantiates; the schema
+rejects typos and wrong types."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ValidationError
+
+from physdreamer import config as schema
+from physdreamer.build import build_agent, build_learner
+from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+ROBOTS = ["heron", "husky"]
+PERTURBATIONS = ["nominal", "damping_x2", "current", "damping_x2_current", "sensor_noise"]
+AGENTS = ["physdreamer", "dreamer", "dreamer_proprio"]
+DYNAMICS = ["learned", "frozen", "analytic"]
+SMALL = ["agent.model.env_stoch=4", "agent.model.env_deter=8", "agent.model.env_hidden=8",
+         "agent.model.cnn_depth=2", "robot.n_beams=64"]
+
+
+def compose_cfg(*overrides: str):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("dyn")
+    paths = {}
+    for robot in ROBOTS:
+        paths[robot] = folder / f"{robot}.pt"
+        save_dynamics(LearnedDynamics(stoch=5, deter=50, hidden=50), paths[robot], robot=robot)
+    return paths
+
+
+@pytest.mark.parametrize("robot, perturbation", itertools.product(ROBOTS, PERTURBATIONS))
+def test_every_combination_composes_and_instantiates(robot, perturbation, checkpoints):
+    for agent, dynamics in itertools.product(AGENTS, DYNAMICS):
+        if agent != "physdreamer" and dynamics != "learned":
+            continue  # the baselines have no dynamics slot
+        cfg = compose_cfg(f"robot={robot}", f"perturbation={perturbation}", f"agent={agent}",
+                          f"dynamics={dynamics}", f"dynamics.checkpoint={checkpoints[robot]}",
+                          *SMALL)
+        schema.validate(cfg)
+        model = build_agent(cfg)
+        assert (model.dynamics is not None) == (agent == "physdreamer")
+        build_learner(cfg, model)
+
+
+@pytest.mark.parametrize("name", ["quick", "smoke", "fig5_transfer"])
+def test_presets_compose(name):
+    cfg = compose_cfg(f"experiment={name}", "transfer.source_run=x")
+    schema.validate(cfg)
+
+
+def test_typo_and_wrong_type_fail_naming_the_key():
+    with pytest.raises(ConfigCompositionException, match="batch_sise"):
+        compose_cfg("train.batch_sise=3")
+    with pytest.raises(ConfigCompositionException) as info:
+        compose_cfg("train.batch_size=many")
+    assert isinstance(info.value.__cause__, ValidationError)
+    # agent.model is free-form (its _target_ decides), so its keys are checked by validate
+    bad = compose_cfg("+agent.model.env_detr=3")
+    with pytest.raises(ValueError, match="env_detr"):
+        schema.validate(bad)
+
+
+def test_unknown_group_option_lists_the_choices():
+    with pytest.raises(ConfigCompositionException, match="agent/dremer"):
+        compose_cfg("agent=dremer")

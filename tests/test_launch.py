@@ -1,0 +1,229 @@
+"""End-to-end: ``launch.py`` in subprocesses, as a user runs it (the ``smoke`` preset)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "WANDB_MODE": "offline", "HYDRA_FULL_ERROR": "0", "PYTHONUNBUFFERED": "1"}
+
+
+def launch(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "launch.py", *args],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result
+
+
+def metric_rows(run: Path) -> list[tuple[str, str, str]]:
+    with open(run / "metrics.csv", newline="") as f:
+        return [(r["step"], r["updates"], r["name"]) for r in csv.DictReader(f)]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("smoke") / "run"
+    start = time.monotonic()
+    ok(launch("experiment=smoke", f"hydra.run.dir={run}"))
+    assert time.monotonic() - start < 180
+    return run
+
+
+def test_smoke_training_writes_the_run_folder(smoke_run: Path):
+    for name in (
+        "metrics.csv",
+        "checkpoint.pt",
+        ".hydra/config.yaml",
+        "plots/learning_curves.png",
+        "plots/proprio_prediction.png",
+    ):
+        assert (smoke_run / name).is_file(), name
+    names = {name for _, _, name in metric_rows(smoke_run)}
+    assert {"eval/reward_distance_mean", "eval/reward_velocity_q10"} <= names
+    assert any(n.startswith("train/loss") for n in names)
+    assert list((smoke_run / "eval").glob("step_*.npz"))
+    counters = torch.load(smoke_run / "checkpoint.pt", weights_only=True)["counters"]
+    assert counters["env_steps"] == 400
+
+
+def test_eval_mode_on_a_run_folder(smoke_run: Path):
+    ok(
+        launch(
+            "mode=eval",
+            f"run_dir={smoke_run}",
+            "perturbation=damping_x2",
+            "eval.episodes=1",
+            "eval.max_steps=60",
+            "eval.warmup=10",
+            f"hydra.run.dir={smoke_run}/eval_job",
+        )
+    )
+    assert (smoke_run / "eval" / "eval_damping_x2.json").is_file()
+    assert (smoke_run / "plots" / "eval_damping_x2_boxplot.png").is_file()
+
+
+def test_eval_mode_rejects_a_folder_that_is_not_a_run(tmp_path: Path):
+    result = launch("mode=eval", f"run_dir={tmp_path}", f"hydra.run.dir={tmp_path}/job")
+    assert result.returncode != 0
+    assert "not a physdreamer run folder" in result.stderr
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_multirun_two_jobs(tmp_path: Path, launcher: str):
+    ok(
+        launch(
+            "-m",
+            f"hydra/launcher={launcher}",
+            "experiment=smoke",
+            "seed=0,1",
+            "train.env_steps=200",
+            "train.plots=false",
+            f"hydra.sweep.dir={tmp_path}",
+            timeout=400,
+        )
+    )
+    runs = sorted(p for p in tmp_path.iterdir() if p.is_dir() and (p / "checkpoint.pt").exists())
+    assert len(runs) == 2
+
+
+def test_sigkill_then_resume_continues_counters_and_replay(tmp_path: Path):
+    run = tmp_path / "run"
+    args = [
+        "experiment=smoke",
+        "train.env_steps=1500",
+        "train.plots=false",
+        "eval.episodes=1",
+        f"hydra.run.dir={run}",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "launch.py", *args],
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    ckpt = run / "checkpoint.pt"
+    deadline = time.monotonic() + 150
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ckpt.exists() and torch.load(ckpt, weights_only=True)["counters"]["env_steps"] >= 500:
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed = torch.load(ckpt, weights_only=True)["counters"]
+    ok(launch(*args, f"resume={run}"))
+    final = torch.load(ckpt, weights_only=True)["counters"]
+    assert final["env_steps"] == 1500 > killed["env_steps"]
+    assert final["episodes"] == 3
+    rows = metric_rows(run)
+    assert len(rows) == len(set(rows)), "metrics duplicated after resume"
+
+
+def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path: Path):
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "launch.py",
+            "experiment=smoke",
+            "train.env_steps=20000",
+            "train.checkpoint_every_updates=100000",
+            f"hydra.run.dir={run}",
+        ],
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 150
+    while time.monotonic() < deadline and not (run / "replay").exists():
+        time.sleep(0.5)
+    time.sleep(3)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert "SIGTERM" in err
+    assert (run / "checkpoint.pt").is_file()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["robot=hersn"], "Could not find 'robot/hersn'"),
+        (["train.batch_size=many"], "train.batch_size"),
+        (["dynamics=frozen"], "dynamics=frozen needs dynamics.checkpoint"),
+        (["mode=transfer", "transfer=heron_to_husky"], "transfer.source_run"),
+        (["dynamics=frozen", "dynamics.checkpoint=/nonexistent/dynamics.pt"], "/nonexistent"),
+    ],
+)
+def test_bad_config_exits_non_zero_naming_the_problem(tmp_path, args, message):
+    result = launch(*args, f"hydra.run.dir={tmp_path}/run")
+    assert result.returncode != 0
+    assert message in result.stdout + result.stderr
+
+
+def test_pretrain_frozen_transfer_chain(tmp_path: Path, smoke_run: Path):
+    """pretrain_dynamics on the Husky → frozen Husky dynamics → offline transfer from the Heron
+    smoke run; also a frozen checkpoint of the wrong robot is refused."""
+    pre = tmp_path / "pre"
+    ok(launch("mode=pretrain_dynamics", "robot=husky", "experiment=smoke", f"hydra.run.dir={pre}"))
+    dyn = pre / "dynamics.pt"
+    assert dyn.is_file() and (pre / "plots" / "proprio_prediction.png").is_file()
+    wrong = launch(
+        "experiment=smoke",
+        "robot=heron",
+        "dynamics=frozen",
+        f"dynamics.checkpoint={dyn}",
+        f"hydra.run.dir={tmp_path}/wrong",
+    )
+    assert wrong.returncode != 0 and "husky" in wrong.stderr
+    out = tmp_path / "transfer"
+    ok(
+        launch(
+            "experiment=smoke",
+            "mode=transfer",
+            "transfer=heron_to_husky",
+            "robot=husky",
+            "dynamics=frozen",
+            f"dynamics.checkpoint={dyn}",
+            f"transfer.source_run={smoke_run}",
+            f"transfer.online_run={smoke_run}",
+            f"hydra.run.dir={out}",
+        )
+    )
+    assert (out / "plots" / "transfer_boxplot.png").is_file()
+    assert (out / "eval" / "transfer.npz").is_file()
+    no_replay = tmp_path / "no_replay"
+    (no_replay / ".hydra").mkdir(parents=True)
+    (no_replay / ".hydra" / "config.yaml").write_text(
+        (smoke_run / ".hydra/config.yaml").read_text()
+    )
+    bad = launch(
+        "experiment=smoke",
+        "mode=transfer",
+        "transfer=heron_to_husky",
+        "robot=husky",
+        "dynamics=analytic",
+        f"transfer.source_run={no_replay}",
+        f"hydra.run.dir={tmp_path}/bad",
+    )
+    assert bad.returncode != 0 and "has no replay" in bad.stderr
