@@ -31,6 +31,7 @@ class ControllerGains:
     speed_feedforward: float = 0.4  # command at the target speed
     speed_p: float = 0.5  # command per m/s of speed error
     speed_i: float = 0.3  # command per m of integrated speed error
+    speed_windup: float = 2.0  # m, bound of the integrated speed error
     yaw_rate_p: float = 3.0  # command per rad/s of yaw-rate error (Heron differential, Husky)
     front_margin: float = math.radians(40)  # beams up to this angle past the bow (shore side)
 
@@ -40,6 +41,11 @@ HERON_GAINS = ControllerGains()
 HUSKY_GAINS = ControllerGains(
     distance=0.3, heading=3.0, speed_feedforward=0.8, speed_p=0.3, speed_i=0.2, yaw_rate_p=0.0
 )
+
+
+def clip(x: float, bound: float) -> float:
+    """x clipped to [−bound, bound]."""
+    return min(max(x, -bound), bound)
 
 
 class ShoreFollowingController:
@@ -86,15 +92,14 @@ class ShoreFollowingController:
         ranges = laser[self._shore_beams]
         nearest = int(np.argmin(ranges))
         towards_shore = self._shore_bearings[nearest] + math.pi / 2 - drift
-        wanted = min(max(g.distance * (ranges[nearest] - self.target_distance), -g.max_heading),
-                     g.max_heading)
-        return min(max(g.heading * (towards_shore - wanted), -g.max_yaw_rate), g.max_yaw_rate)
+        wanted = clip(g.distance * (ranges[nearest] - self.target_distance), g.max_heading)
+        return clip(g.heading * (towards_shore - wanted), g.max_yaw_rate)
 
     def speed_command(self, forward_speed: float) -> float:
         """Normalised forward effort from the PI speed loop (anti-windup by clipping)."""
         g = self.gains
         error = self.target_speed - forward_speed
-        self._speed_integral = min(max(self._speed_integral + error * CONTROL_DT, -2.0), 2.0)
+        self._speed_integral = clip(self._speed_integral + error * CONTROL_DT, g.speed_windup)
         scale = self.target_speed / self.params.target_speed
         return g.speed_feedforward * scale + g.speed_p * error + g.speed_i * self._speed_integral
 

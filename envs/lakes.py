@@ -94,6 +94,11 @@ def _edge_lengths(points: np.ndarray) -> np.ndarray:
     return np.hypot(*(np.roll(points, -1, axis=0) - points).T)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z of the cross product of 2D vectors (..., 2) × (..., 2) → (...)."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
 def _signed_area(points: np.ndarray) -> float:
     """Shoelace area of a closed polygon (N, 2); positive when counter-clockwise."""
     x, y = points.T
@@ -145,10 +150,11 @@ def _trim_loops(points: np.ndarray, orientation: float) -> np.ndarray:
     """Remove self-intersection loops from a closed polyline (M, 2) → (K, 2), simple.
 
     A crossing of segments i < j splits the polyline into two closed loops; the one with the
-    smaller signed area (× orientation: +1 keeps counter-clockwise parts, -1 clockwise) goes, its vertices replaced by the crossing point. Behind a bend
-    tighter than the offset distance that is the clockwise (negative) swallowtail; where a
-    neck is too narrow it is the smaller of two counter-clockwise parts. Disjoint loops go in
-    one pass, nested or touching ones in the next.
+    smaller signed area × orientation goes (orientation +1 keeps counter-clockwise parts, -1
+    clockwise ones), its vertices replaced by the crossing point. Behind a bend tighter than
+    the offset distance that is the reversed swallowtail; where a neck is too narrow, the
+    smaller of the two parts. Disjoint loops go in one pass, nested or touching ones in the
+    next.
     """
     while True:
         i, j, crossing = _self_intersections(points)
@@ -156,17 +162,15 @@ def _trim_loops(points: np.ndarray, orientation: float) -> np.ndarray:
             return points
         m = len(points)
         after = np.roll(points, -1, axis=0)
-        twice_area = np.concatenate([[0.0], np.cumsum(np.cross(points, after))])  # prefix sums
+        twice_area = np.concatenate([[0.0], np.cumsum(_cross(points, after))])  # prefix sums
         inner_area = (  # loop crossing → p_{i+1} → … → p_j → crossing
             twice_area[j] - twice_area[i + 1]
-            + np.cross(crossing, points[i + 1])
-            + np.cross(points[j], crossing)
-        )
+            + _cross(crossing, points[i + 1]) + _cross(points[j], crossing)
+        )  # fmt: skip
         outer_area = (  # loop crossing → p_{j+1} → … → p_i → crossing
             twice_area[m] - twice_area[j + 1] + twice_area[i]
-            + np.cross(crossing, after[j])
-            + np.cross(points[i], crossing)
-        )
+            + _cross(crossing, after[j]) + _cross(points[i], crossing)
+        )  # fmt: skip
         use_inner = orientation * inner_area <= orientation * outer_area
         inner = j - i  # vertices i+1..j lie between the two crossing segments
         anchor = np.where(use_inner, i, j)  # the kept vertex right before the crossing point

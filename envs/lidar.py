@@ -1,15 +1,18 @@
 """2D laser scanner: rays cast in numpy against the shore segments (DESIGN §3 "Sensors").
 
-Segments have radius 0. Per-call work is kept small by a grid cache: for every cell of a grid
+Segments have radius 0. Per-call work is kept small by a grid cache: for each cell of a grid
 over the segments' bounding box, the segments that any point of that cell can see within
-``max_range`` are stored contiguously, so a scan is a handful of (beams × candidates) array ops.
+``max_range`` are found on the cell's first visit and kept contiguously; a scan intersects each
+of them only with the beams inside the angle it subtends.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-_ANGLE_EPS = 1e-9  # rad, widens each segment's angular interval so shared vertices are covered
+_INDEX_EPS = 1e-7  # beams, widens each segment's interval so a beam through a vertex is kept
 
 
 def distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -35,15 +38,13 @@ def _point_segment_distances(points: np.ndarray, start: np.ndarray, edge: np.nda
 
 
 class _CellCandidates:
-    """Segments stored as contiguous coordinate arrays: start (ax, ay), edge (ex, ey), (S,)."""
+    """Segments as start and edge points, (S, 2) and transposed (2, S), contiguous."""
 
-    __slots__ = ("ax", "ay", "ex", "ey", "start", "edge")
+    __slots__ = ("start", "edge", "start_t", "edge_t")
 
     def __init__(self, start: np.ndarray, edge: np.ndarray) -> None:
-        self.start = np.ascontiguousarray(start)
-        self.edge = np.ascontiguousarray(edge)
-        self.ax, self.ay = self.start[:, 0].copy(), self.start[:, 1].copy()
-        self.ex, self.ey = self.edge[:, 0].copy(), self.edge[:, 1].copy()
+        self.start, self.edge = np.ascontiguousarray(start), np.ascontiguousarray(edge)
+        self.start_t, self.edge_t = np.ascontiguousarray(start.T), np.ascontiguousarray(edge.T)
 
 
 class Lidar:
@@ -77,34 +78,36 @@ class Lidar:
         self.cell_size = float(cell_size)
         self.angles = np.linspace(-fov / 2.0, fov / 2.0, n_beams)
         self._step = self.angles[1] - self.angles[0]
+        self._turn = 2.0 * np.pi / self._step  # one full turn, in beams
         self._cos = np.cos(self.angles)
         self._sin = np.sin(self.angles)
         self._all = _CellCandidates(segments[:, 0], segments[:, 1] - segments[:, 0])
         self._origin = segments.reshape(-1, 2).min(axis=0)
         extent = segments.reshape(-1, 2).max(axis=0) - self._origin
         self._shape = tuple(int(n) for n in np.floor(extent / cell_size).astype(int) + 1)
-        self._cells = self._build_cells()
+        self._cells: dict[tuple[int, int], _CellCandidates] = {}  # filled on first visit
 
-    def _build_cells(self) -> list[_CellCandidates]:
-        """For each cell (row-major over (ix, iy)), the segments within reach of any point in it.
+    def _cell(self, ix: int, iy: int) -> _CellCandidates:
+        """The segments within reach of any point of cell (ix, iy), cached on first use.
 
         A point in a cell is at most half a diagonal from the cell centre, so every segment that
         point can see within max_range lies within max_range + half-diagonal of the centre.
         """
-        nx, ny = self._shape
-        ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-        centres = self._origin + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * self.cell_size
-        reach = self.max_range + self.cell_size * np.sqrt(0.5)
-        start, edge = self._all.start, self._all.edge
-        near = _point_segment_distances(centres, start, edge) <= reach  # (cells, S)
-        return [_CellCandidates(start[row], edge[row]) for row in near]
+        cell = self._cells.get((ix, iy))
+        if cell is None:
+            centre = self._origin + (np.array([ix, iy]) + 0.5) * self.cell_size
+            reach = self.max_range + self.cell_size * np.sqrt(0.5)
+            start, edge = self._all.start, self._all.edge
+            near = _point_segment_distances(centre, start, edge)[0] <= reach
+            cell = self._cells[ix, iy] = _CellCandidates(start[near], edge[near])
+        return cell
 
     def _candidates(self, x: float, y: float) -> tuple[_CellCandidates, bool]:
         """The cached segments for the cell holding (x, y) and whether they are a cell's subset."""
-        ix = int(np.floor((x - self._origin[0]) / self.cell_size))
-        iy = int(np.floor((y - self._origin[1]) / self.cell_size))
+        ix = math.floor((x - self._origin[0]) / self.cell_size)
+        iy = math.floor((y - self._origin[1]) / self.cell_size)
         if 0 <= ix < self._shape[0] and 0 <= iy < self._shape[1]:
-            return self._cells[ix * self._shape[1] + iy], True
+            return self._cell(ix, iy), True
         return self._all, False
 
     def scan(self, x: float, y: float, yaw: float) -> np.ndarray:
@@ -115,36 +118,39 @@ class Lidar:
         (beam, segment) hits rather than beams × candidates.
         """
         seg, _ = self._candidates(x, y)
-        c, s = np.cos(yaw), np.sin(yaw)
-        wx, wy = seg.ax - x, seg.ay - y
-        ux, uy = c * wx + s * wy, c * wy - s * wx  # segment start, body frame
-        fx, fy = c * seg.ex + s * seg.ey, c * seg.ey - s * seg.ex  # segment edge, body frame
+        c, s = math.cos(yaw), math.sin(yaw)
+        to_body = np.array([[c, s], [-s, c]])
+        ux, uy = u = to_body @ (seg.start_t - np.array([[x], [y]]))  # (2, S) segment starts
+        fx, fy = to_body @ seg.edge_t  # (2, S) segment edges, body frame
+        cross = ux * fy - uy * fx
         start_angle = np.arctan2(uy, ux)
-        sweep = np.arctan2(ux * fy - uy * fx, ux * (ux + fx) + uy * (uy + fy))  # start → end
+        sweep = np.arctan2(cross, np.einsum("ks,ks->s", u, u + (fx, fy)))  # start → end
         lo = np.minimum(start_angle, start_angle + sweep)
         beam, owner = self._beams_between(lo, lo + np.abs(sweep))
         # ray t·d meets the segment's line u + s·f at t = (u × f) / (d × f)
-        numerator = (ux * fy - uy * fx)[owner]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = numerator / (self._cos[beam] * fy[owner] - self._sin[beam] * fx[owner])
+            t = cross[owner] / (self._cos[beam] * fy[owner] - self._sin[beam] * fx[owner])
         ranges = np.full(self.n_beams, self.max_range)
         np.fmin.at(ranges, beam, t)  # fmin skips the NaN of a beam along a segment
-        return np.clip(ranges, self.min_range, self.max_range).astype(np.float32)
+        return np.maximum(ranges, self.min_range).astype(np.float32)
 
     def _beams_between(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Beams whose body-frame angle lies in [lo_i, hi_i] (mod 2π), intervals (S,) with
         -π <= lo_i <= π and hi_i - lo_i < π → (beam index, interval index) pairs (P,)."""
+        first = (lo - self.angles[0]) / self._step - _INDEX_EPS  # fractional beam indices
+        last = (hi - self.angles[0]) / self._step + _INDEX_EPS
+        owner = np.arange(len(lo))
         wraps = np.flatnonzero((hi > np.pi) | (lo < -np.pi))
-        shift = np.where(hi[wraps] > np.pi, -2.0 * np.pi, 2.0 * np.pi)
-        lo = np.concatenate([lo, lo[wraps] + shift])
-        hi = np.concatenate([hi, hi[wraps] + shift])
-        owner = np.concatenate([np.arange(len(wraps) + len(lo) - 2 * len(wraps)), wraps])
-        first = np.ceil((lo - _ANGLE_EPS - self.angles[0]) / self._step)
-        last = np.floor((hi + _ANGLE_EPS - self.angles[0]) / self._step)
-        first = np.maximum(first, 0.0).astype(np.int64)
-        count = np.maximum(np.minimum(last, self.n_beams - 1).astype(np.int64) - first + 1, 0)
+        if len(wraps):  # intervals passing behind the robot: take them one turn round too
+            shift = np.where(hi[wraps] > np.pi, -self._turn, self._turn)
+            first = np.concatenate([first, first[wraps] + shift])
+            last = np.concatenate([last, last[wraps] + shift])
+            owner = np.concatenate([owner, wraps])
+        first = np.maximum(np.ceil(first), 0.0)
+        count = (np.minimum(np.floor(last), self.n_beams - 1) - first + 1.0).astype(np.intp)
+        np.maximum(count, 0, out=count)
         offset = np.cumsum(count) - count
-        beam = np.arange(count.sum()) + np.repeat(first - offset, count)
+        beam = np.arange(count.sum()) + np.repeat(first.astype(np.intp) - offset, count)
         return beam, np.repeat(owner, count)
 
     def distance(self, x: float, y: float) -> float:
@@ -155,7 +161,7 @@ class Lidar:
         """
         seg, cached = self._candidates(x, y)
         point = np.array([x, y], dtype=np.float64)
-        if cached and len(seg.ax):
+        if cached and len(seg.start):
             d = _point_segment_distances(point, seg.start, seg.edge).min()
             if d <= self.max_range:
                 return float(d)

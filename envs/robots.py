@@ -33,6 +33,7 @@ The shore is static radius-0 segments; a contact with it during a step is report
 
 from __future__ import annotations
 
+import bisect
 import math
 from abc import ABC, abstractmethod
 
@@ -54,6 +55,18 @@ def lag_gain(time_constant: float, dt: float = SUBSTEP_DT) -> float:
 def slew(command: float, target: float, max_change: float) -> float:
     """Move ``command`` towards ``target`` by at most ``max_change``."""
     return command + min(max(target - command, -max_change), max_change)
+
+
+def piecewise_linear(x: float, xs: tuple[float, ...], ys: tuple[float, ...]) -> float:
+    """``np.interp(x, xs, ys)`` for one float (constant beyond the ends), without numpy's
+    per-call overhead; ``xs`` increasing."""
+    i = bisect.bisect_right(xs, x)
+    if i == 0:
+        return ys[0]
+    if i == len(xs):
+        return ys[-1]
+    x0, x1 = xs[i - 1], xs[i]
+    return ys[i - 1] + (ys[i] - ys[i - 1]) * (x - x0) / (x1 - x0)
 
 
 def build_space(segments: np.ndarray) -> pymunk.Space:
@@ -156,8 +169,6 @@ class Heron(Robot):
         self.current = (float(current[0]), float(current[1]))
         self._linear = tuple(damping_scale * d for d in params.linear_damping)
         self._quadratic = tuple(damping_scale * d for d in params.quadratic_damping)
-        self._map_cmd = np.asarray(params.thrust_cmd, dtype=float)
-        self._map_newton = np.asarray(params.thrust_newton, dtype=float)
         self._alpha = lag_gain(params.thrust_lag)
         self.command = [0.0, 0.0]  # slewed (left, right) command
         self.thrust = [0.0, 0.0]  # lagged (left, right) thrust, N
@@ -166,9 +177,9 @@ class Heron(Robot):
         p, cmd, thrust = self.params, self.command, self.thrust
         cmd[0] = slew(cmd[0], a0, p.slew_per_substep)
         cmd[1] = slew(cmd[1], a1, p.slew_per_substep)
-        target_left, target_right = np.interp(cmd, self._map_cmd, self._map_newton).tolist()
-        thrust[0] += self._alpha * (target_left - thrust[0])
-        thrust[1] += self._alpha * (target_right - thrust[1])
+        for side in (0, 1):
+            target = piecewise_linear(cmd[side], p.thrust_cmd, p.thrust_newton)
+            thrust[side] += self._alpha * (target - thrust[side])
 
         body = self.body
         vx, vy = body.velocity

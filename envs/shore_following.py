@@ -11,6 +11,7 @@ in ``info["collision"]`` and the contact stops the robot; episodes end by trunca
 from __future__ import annotations
 
 import math
+from numbers import Integral
 from typing import Any
 
 import gymnasium as gym
@@ -92,10 +93,10 @@ class ShoreFollowingEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         _require(robot in ROBOTS, "robot", f"one of {sorted(ROBOTS)}", robot)
-        _require(isinstance(n_beams, int) and n_beams >= 2, "n_beams", "an int >= 2", n_beams)
+        _require(isinstance(n_beams, Integral) and n_beams >= 2, "n_beams", "an int >= 2", n_beams)
         _require(isinstance(lake, Lake) or lake in LAKE_KINDS, "lake", f"a Lake or one of "
                  f"{LAKE_KINDS}", lake)
-        _require(lake_seed is None or (isinstance(lake_seed, int) and lake_seed >= 0),
+        _require(lake_seed is None or (isinstance(lake_seed, Integral) and lake_seed >= 0),
                  "lake_seed", "None or an int >= 0", lake_seed)
         _require(lake_seed is None or lake in ("random", "held_out"), "lake_seed",
                  "None unless lake is 'random' or 'held_out'", lake_seed)
@@ -118,7 +119,7 @@ class ShoreFollowingEnv(gym.Env):
         )
         self.robot_name = robot
         self.params = ROBOTS[robot]()
-        self.n_beams = n_beams
+        self.n_beams = int(n_beams)
         self.target_distance = float(target_distance)
         self.target_speed = float(target_speed or self.params.target_speed)
         self.spawn_lateral = float(spawn_lateral)
@@ -144,9 +145,9 @@ class ShoreFollowingEnv(gym.Env):
         if lake == "evaluation":
             return evaluation_lake(self.target_distance)
         if lake == "held_out":
-            return held_out_lake(lake_seed or 0, target_distance=self.target_distance)
+            return held_out_lake(int(lake_seed or 0), target_distance=self.target_distance)
         if lake_seed is not None:
-            return random_lake(lake_seed, target_distance=self.target_distance)
+            return random_lake(int(lake_seed), target_distance=self.target_distance)
         return None
 
     def _make_lidar(self, lake: Lake) -> Lidar:

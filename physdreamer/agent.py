@@ -85,8 +85,8 @@ class _Agent(nn.Module):
                             noise=self.explore_noise if explore else 0.0)
 
     def primer(self) -> Transform:
-        """Env transform (``InitTracker`` + ``TensorDictPrimer``) that creates and resets the
-        policy's recurrent keys; append it to the ``TransformedEnv``."""
+        """Env transform (a ``TensorDictPrimer``) that creates and zeroes the policy's recurrent
+        keys at reset; append it to a ``TransformedEnv`` that also has an ``InitTracker``."""
         return make_primer(self.world_model)
 
     @torch.no_grad()

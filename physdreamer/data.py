@@ -69,7 +69,9 @@ def make_replay(
     episode each, flat: shape ``[batch_size * slice_len]``, slice after slice (use
     :func:`sample_slices` for ``[batch_size, slice_len]``). When the stored data carry
     ``is_init`` (the env has TorchRL's ``InitTracker``), the sample has it ``True`` at the first
-    step of every slice. Episodes shorter than ``slice_len`` are never sampled.
+    step of every slice. The sampler also sets ``("next", "truncated")`` and ``("next",
+    "done")`` at the last step of every slice (in the sample only; ``("next", "terminated")`` is
+    the stored flag). Episodes shorter than ``slice_len`` are never sampled.
     """
     folder = Path(folder)
     if (folder / STORAGE_DIR).exists():

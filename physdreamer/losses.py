@@ -80,13 +80,14 @@ def parameters_held_out(*modules: nn.Module) -> Iterator[None]:
             p.requires_grad_(True)
 
 
-def _select_keys(batch: TensorDictBase, keys: dict[str, NestedKey]) -> TensorDict:
-    """A TensorDict with the canonical names the world model reads, from ``set_keys`` names."""
+def _validated(batch: TensorDictBase, keys: dict[str, NestedKey]) -> TensorDict:
+    """Check the ``set_keys`` entries of ``batch`` for NaN/inf, then return them under the
+    canonical names the models read (``next_x`` -> ``("next", "x")``; ``is_init`` optional)."""
+    keys = {name: key for name, key in keys.items() if name != "is_init" or key in batch.keys(True)}
+    check_finite(batch, [key for name, key in keys.items() if name != "is_init"])
     out = TensorDict(batch_size=batch.batch_size, device=batch.device)
     for name, key in keys.items():
-        if name == "is_init" and key not in batch.keys(True):
-            continue
-        out.set(name if not name.startswith("next_") else ("next", name[5:]), batch.get(key))
+        out.set(("next", name[5:]) if name.startswith("next_") else name, batch.get(key))
     return out
 
 
@@ -126,9 +127,7 @@ class WorldModelLoss(LossModule):
         pass
 
     def forward(self, batch: TensorDictBase) -> tuple[TensorDict, TensorDict]:
-        keys = vars(self.tensor_keys)
-        batch = _select_keys(batch, keys)
-        check_finite(batch, [k for k in batch.keys(True, True) if k != "is_init"])
+        batch = _validated(batch, vars(self.tensor_keys))
         model = self.world_model
         with torch.set_grad_enabled(self.train_env_model and torch.is_grad_enabled()):
             latents = model.observe(batch)
@@ -169,8 +168,7 @@ class DynamicsLoss(LossModule):
         pass
 
     def forward(self, batch: TensorDictBase) -> TensorDict:
-        batch = _select_keys(batch, vars(self.tensor_keys))
-        check_finite(batch, [k for k in batch.keys(True, True) if k != "is_init"])
+        batch = _validated(batch, vars(self.tensor_keys))
         proprio = observed_sequence(batch, "proprio")
         out = self.dynamics.observe(proprio, previous_sequence(batch, "action"), reset_mask(batch))
         sequence = TensorDict(out, batch_size=proprio.shape[:2])

@@ -6,7 +6,7 @@ Keys: reads ``laser``, ``proprio``, ``is_init`` (TorchRL ``InitTracker``) and th
 TensorDict ``"recurrent"`` (``("env" | "dyn", "state" | "belief")``, ``"action"``, ``"proprio"``:
 the previous ones); writes ``action`` and ``("next", "recurrent")``, which TorchRL's
 ``step_mdp`` moves to the root for the next step. The ``TensorDictPrimer`` of :func:`make_primer`
-zeroes the recurrent keys at every reset; the policy also re-initialises them where
+zeroes the recurrent keys at every reset (the env needs an ``InitTracker`` too); the policy also re-initialises them where
 ``is_init`` is True, so a batch of envs with partial resets is handled too.
 """
 
@@ -16,7 +16,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import Compose, InitTracker, TensorDictPrimer, Transform
+from torchrl.envs import TensorDictPrimer, Transform
 
 from physdreamer.models import TanhNormalActor
 from physdreamer.world_model import WorldModel
@@ -26,7 +26,8 @@ RECURRENT = "recurrent"
 
 def _recurrent_leaves(world_model: WorldModel) -> dict[tuple[str, ...], int]:
     initial = world_model.initial_recurrent(torch.Size([]))
-    return {key: initial.get(key).shape[-1] for key in initial.keys(True, True)}
+    keys = (k if isinstance(k, tuple) else (k,) for k in initial.keys(True, True))
+    return {key: initial.get(key).shape[-1] for key in keys}
 
 
 class FilterPolicy(TensorDictModuleBase):
@@ -63,7 +64,8 @@ class FilterPolicy(TensorDictModuleBase):
 
 
 def make_primer(world_model: WorldModel) -> Transform:
-    """``Compose(InitTracker(), TensorDictPrimer(recurrent keys, zeros))`` for a TorchRL env."""
+    """``TensorDictPrimer`` of the recurrent keys (zeros at reset) for a TorchRL env; the env
+    also needs an ``InitTracker`` (before or after it) for ``is_init``."""
     specs = Composite({(RECURRENT, *key): Unbounded(shape=(size,)) for key, size in
                        _recurrent_leaves(world_model).items()})
-    return Compose(InitTracker(), TensorDictPrimer(specs, default_value=0.0, expand_specs=True))
+    return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)

@@ -11,8 +11,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torchrl.collectors import Collector
 
+from physdreamer.agent import predict_open_loop
 from physdreamer.data import make_replay, sample_slices, save_replay
-from physdreamer.dynamics.base import predict_proprio
 from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
 from physdreamer.environment import make_env, scripted_policy
 from physdreamer.learner import pretrain_dynamics
@@ -66,9 +66,7 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
     batch = sample_slices(replay)
     observed = min(5, p.seq_len // 2)
     with torch.no_grad():
-        horizon = p.seq_len - observed
-        predicted = predict_proprio(dynamics, batch["proprio"], batch["action"], observed, horizon)
-    truth = batch["proprio"][:, observed:]
+        predicted, truth = predict_open_loop(dynamics, batch, observed, p.seq_len - observed)
     error = (predicted - truth).abs().mean().item()
     if logger.enabled:
         learning_curves(logger.path, run_dir / "plots" / "learning_curves.png")

@@ -14,23 +14,22 @@ from physdreamer.build import build_agent, build_learner, checkpoint_meta, resol
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.config import run_folder_config
 from physdreamer.data import reopen_replay, sample_slices
-from physdreamer.dynamics.base import DynamicsModel
 from physdreamer.logging import MetricsLogger
 from physdreamer.plots import learning_curves, reward_boxplot, trajectories
 from physdreamer.runtime import GracefulStop, progress, seed_everything
 from physdreamer.train import Run, run_evaluation
 
+ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
-def environment_state(source: nn.Module, target: nn.Module, keep_reward: bool) -> dict:
-    """The entries of ``source``'s state dict that form its environment model: everything but
-    the dynamics slot, the actor, the value and (unless ``keep_reward``) the reward head."""
-    excluded = [name for name, m in target.named_modules() if isinstance(m, DynamicsModel)]
-    excluded += ["actor", "value"] + ([] if keep_reward else [target.reward_head_name])
-    return {
-        key: value
-        for key, value in source.state_dict().items()
-        if not any(key == p or key.startswith(p + ".") for p in excluded)
-    }
+
+def copy_environment_model(source: nn.Module, target: nn.Module, keep_reward: bool) -> None:
+    """Load robot B's environment model (encoder, environment RSSM, laser decoder and, when
+    ``keep_reward``, the reward head) from ``source`` into ``target``'s world model."""
+    parts = ENVIRONMENT_MODEL + (("reward_head",) if keep_reward else ())
+    for name in parts:
+        getattr(target.world_model, name).load_state_dict(
+            getattr(source.world_model, name).state_dict()
+        )
 
 
 def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
@@ -63,11 +62,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     target_cfg = OmegaConf.merge(source_cfg, {"robot": cfg.robot, "dynamics": cfg.dynamics})
     agent = build_agent(target_cfg).to(resolve_device(cfg.device))
     keep_reward = target_cfg.agent.model.reward_input == "env_and_x"
-    missing = agent.load_state_dict(
-        environment_state(source_agent, agent, keep_reward), strict=False
-    ).unexpected_keys
-    if missing:
-        raise ValueError(f"source environment model does not fit the target agent: {missing}")
+    copy_environment_model(source_agent, agent, keep_reward)
     learner = build_learner(target_cfg, agent, train_env_model=False, train_reward=not keep_reward)
     t = source_cfg.train
     replay = reopen_replay(source.replay, t.replay_capacity, t.seq_len, t.batch_size)

@@ -59,6 +59,7 @@ def assert_slices_within_episodes(batch: TensorDict) -> None:
     assert (step.diff(dim=1) == 1).all(), "a slice skips or repeats steps"
     assert batch["is_init"][:, 0].all()
     assert not batch["is_init"][:, 1:].any()
+    assert batch["next", "truncated"][:, -1].all()  # TorchRL marks every slice end
 
 
 def test_slices_never_cross_episodes(tmp_path):

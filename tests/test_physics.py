@@ -9,7 +9,7 @@ import pytest
 from envs.lakes import Lake
 from envs.lidar import distance_to_segments
 from envs.params import CONTROL_DT, SUBSTEP_DT, HeronParams, HuskyParams
-from envs.robots import Heron, Husky, lag_gain, make_robot, slew
+from envs.robots import Heron, Husky, lag_gain, make_robot, piecewise_linear, slew
 
 HERON = HeronParams()
 HUSKY = HuskyParams()
@@ -35,6 +35,12 @@ def test_slew_and_lag_primitives():
     assert slew(0.5, -1.0, 0.2) == pytest.approx(0.3)
     assert slew(0.5, 0.55, 0.2) == pytest.approx(0.55)
     assert lag_gain(0.05) == pytest.approx(1.0 - math.exp(-SUBSTEP_DT / 0.05))
+
+
+def test_piecewise_linear_equals_np_interp():
+    xs, ys = HERON.thrust_cmd, HERON.thrust_newton
+    for x in np.linspace(-1.3, 1.3, 263):
+        assert piecewise_linear(float(x), xs, ys) == pytest.approx(np.interp(x, xs, ys), abs=1e-12)
 
 
 def test_heron_command_is_slew_limited_and_thrust_lags():
@@ -90,6 +96,30 @@ def test_heron_substep_matches_documented_fossen_update():
     # positions move first, with the velocity at the start of the substep
     np.testing.assert_allclose(heron.body.position, position + SUBSTEP_DT * world_velocity)
     assert heron.pose[2] == pytest.approx(yaw + SUBSTEP_DT * 0.4)
+
+
+def test_documented_body_frame_model_reproduces_the_heron_over_20_s():
+    """The module docstring's per-substep order, re-implemented in the body frame (slew, lag,
+    Fossen forces, ν⁺ = Rot(−r h)(ν + h f/m)), tracks the simulator with random actions."""
+    yaw, k, current = 0.3, 2.0, np.array([0.28, 0.28])
+    heron = Heron(OPEN_WATER, (0.0, 0.0, yaw), damping_scale=k, current=tuple(current))
+    nu, command, thrust = np.zeros(3), np.zeros(2), np.zeros(2)
+    alpha = lag_gain(HERON.thrust_lag)
+    actions = np.random.default_rng(0).uniform(-1, 1, (240, 2))
+    worst = 0.0
+    for action in actions:
+        heron.step(*action)
+        for _ in range(5):
+            command += np.clip(action - command, -HERON.slew_per_substep, HERON.slew_per_substep)
+            thrust += alpha * (np.interp(command, HERON.thrust_cmd, HERON.thrust_newton) - thrust)
+            c, s = math.cos(yaw), math.sin(yaw)
+            current_body = np.array([c * current[0] + s * current[1],
+                                     -s * current[0] + c * current[1]])
+            yaw += nu[2] * SUBSTEP_DT
+            nu = heron_substep_reference(nu, thrust, current_body, k)
+        worst = max(worst, np.abs(nu - heron.body_velocity).max())
+    assert worst < 1e-6
+    assert np.abs(nu).max() > 0.3  # it did move
 
 
 def test_rotating_frame_reproduces_the_coriolis_terms():

@@ -219,7 +219,7 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         target = action * self.command_scale
         for _ in range(SUBSTEPS):
             command = command + torch.clamp(target - command, -self.max_change, self.max_change)
-            twist = twist + self._alpha * (command - twist)
+            twist = twist.lerp(command, self._alpha)
         next_state = twist @ self.twist_to_state
         return next_state, self.std.expand_as(next_state), next_state, command - twist
 

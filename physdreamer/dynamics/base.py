@@ -49,24 +49,3 @@ class DynamicsModel(nn.Module, ABC):
     def decode(self, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
         """Predicted proprio ``x_hat [*B, X]`` (the mean, never a sample)."""
 
-
-def predict_proprio(
-    dynamics: DynamicsModel, x: torch.Tensor, action: torch.Tensor, observed: int, horizon: int
-) -> torch.Tensor:
-    """Paper Fig. 2: filter the first ``observed`` steps of ``x [B, T, X]``, then predict open
-    loop with the recorded ``action [B, T, A]`` (``action[:, t]`` taken after ``x[:, t]``).
-
-    Returns ``x_hat [B, horizon, X]``, to compare with ``x[:, observed : observed + horizon]``.
-    """
-    if observed < 1 or observed + horizon > x.shape[1]:
-        raise ValueError(f"need 1 <= observed and observed + horizon <= {x.shape[1]} steps")
-    state, belief = dynamics.initial(x.shape[:1], device=x.device)
-    for t in range(observed):
-        if t > 0:
-            _, _, state, belief = dynamics.prior_step(state, belief, action[:, t - 1])
-        _, _, state = dynamics.posterior_step(belief, x[:, t])
-    predictions = []
-    for t in range(observed - 1, observed - 1 + horizon):
-        _, _, state, belief = dynamics.prior_step(state, belief, action[:, t])
-        predictions.append(dynamics.decode(state, belief))
-    return torch.stack(predictions, dim=1)

@@ -1,8 +1,9 @@
 """Simulator throughput: steps/s of ``env.step`` with random actions, both robots, 64/128/256
 beams, with our grid-cached numpy lidar and, in the same run, a lidar that casts each beam with
-pymunk's ``segment_query_first`` on the same lake. Prints a markdown table; asserts nothing.
+pymunk's ``segment_query_first`` on the same lake (same episodes, same actions). Prints a
+markdown table (best of ``--repeats`` interleaved runs); asserts nothing.
 
-    python tests/bench/bench_env.py [--steps 3000]
+    python tests/bench/bench_env.py [--steps 2000] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ def steps_per_second(env: ShoreFollowingEnv, steps: int, seed: int = 0) -> float
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=3000, help="timed steps per row (ours)")
+    parser.add_argument("--steps", type=int, default=2000, help="timed steps per row and variant")
+    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
     parser.add_argument("--lake", default="evaluation")
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
@@ -72,8 +74,11 @@ def main() -> None:
     for robot in ("heron", "husky"):
         for n_beams in (64, 128, 256):
             kwargs = dict(robot=robot, n_beams=n_beams, lake=args.lake)
-            ours = steps_per_second(ShoreFollowingEnv(**kwargs), args.steps)
-            query = steps_per_second(PymunkLidarEnv(**kwargs), max(args.steps // 10, 100))
+            fast, slow = ShoreFollowingEnv(**kwargs), PymunkLidarEnv(**kwargs)
+            ours, query = 0.0, 0.0
+            for _ in range(args.repeats):  # interleaved, best of: robust to a busy machine
+                ours = max(ours, steps_per_second(fast, args.steps))
+                query = max(query, steps_per_second(slow, args.steps))
             print(f"| {robot} | {n_beams} | {ours:,.0f} | {query:,.0f} | {ours / query:.1f}x |")
 
 

@@ -1,0 +1,94 @@
+"""Shared fixtures for the agent tests: small agents of every kind, and slices of real simulator
+data in the replay convention (TorchRL ``GymEnv`` + ``InitTracker`` rollouts)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import GymEnv, InitTracker, TransformedEnv
+
+from physdreamer.agent import DreamerAgent, PhysDreamerAgent
+from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
+from physdreamer.dynamics.analytic import analytic_dynamics
+
+ENV_IDS = {"heron": "ShoreFollowing-Heron-v0", "husky": "ShoreFollowing-Husky-v0"}
+ROBOTS = tuple(ENV_IDS)
+SLOTS = ("learned", "frozen", "analytic")
+AGENTS = ("physdreamer", "dreamer", "dreamer_proprio")
+#: small sizes: every agent test runs in seconds
+SMALL = dict(
+    env_stoch=6, env_deter=24, env_hidden=24, cnn_depth=4, reward_layers=1, reward_units=24,
+    value_layers=1, value_units=24, actor_layers=2, actor_units=24, horizon=5,
+)
+SMALL_DYNAMICS = dict(stoch=4, deter=16, hidden=16, decoder_units=24)
+
+
+def random_actions(steps: int, seed: int, hold: int = 10) -> torch.Tensor:
+    """Piecewise-constant uniform actions ``[steps, 2]`` in [-1, 1], each held ``hold`` steps."""
+    generator = torch.Generator().manual_seed(seed)
+    pieces = torch.rand(steps // hold + 1, 2, generator=generator) * 2 - 1
+    return pieces.repeat_interleave(hold, 0)[:steps]
+
+
+def collect(robot: str, steps: int, seed: int = 0, hold: int = 10) -> TensorDict:
+    """A ``steps``-long rollout ``[steps]`` of the simulator under :func:`random_actions`, with
+    resets every 500 steps (the registered episode length)."""
+    import envs  # noqa: F401  (registers the ids)
+
+    env = TransformedEnv(GymEnv(ENV_IDS[robot]), InitTracker())
+    env.set_seed(seed)
+    actions = iter(random_actions(steps, seed, hold))
+
+    def policy(td):
+        return td.set("action", next(actions))
+
+    rollout = env.rollout(steps, policy, break_when_any_done=False)
+    env.close()
+    return rollout
+
+
+def slices(rollout: TensorDict, batch: int, length: int, seed: int = 0) -> TensorDict:
+    """``[batch, length]`` windows of ``rollout`` that do not cross an episode boundary."""
+    episode = rollout["is_init"].reshape(-1).long().cumsum(0)
+    starts = torch.arange(rollout.shape[0] - length + 1)
+    starts = starts[episode[starts] == episode[starts + length - 1]]
+    generator = torch.Generator().manual_seed(seed)
+    chosen = starts[torch.randperm(len(starts), generator=generator)[:batch]]
+    return torch.stack([rollout[s : s + length] for s in chosen.tolist()]).contiguous()
+
+
+@pytest.fixture(scope="session")
+def rollouts() -> dict[str, TensorDict]:
+    """600 steps per robot (one episode start inside)."""
+    return {robot: collect(robot, 600, seed=1) for robot in ROBOTS}
+
+
+@pytest.fixture(scope="session")
+def sim_batch(rollouts):
+    """``sim_batch(robot, batch=4, length=12)``: a fixed batch of real simulator data."""
+
+    def make(robot: str = "heron", batch: int = 4, length: int = 12, seed: int = 0) -> TensorDict:
+        return slices(rollouts[robot], batch, length, seed)
+
+    return make
+
+
+def make_dynamics(slot: str, robot: str, tmp_path) -> torch.nn.Module:
+    """A small learned model, the same loaded frozen from a checkpoint, or the analytic one."""
+    if slot == "analytic":
+        return analytic_dynamics(robot)
+    dynamics = LearnedDynamics(**SMALL_DYNAMICS)
+    if slot == "learned":
+        return dynamics
+    path = tmp_path / f"{robot}_dynamics.pt"
+    save_dynamics(dynamics, path, robot)
+    return load_frozen_dynamics(path, robot=robot)
+
+
+def make_agent(kind: str, slot: str | None = None, robot: str = "heron", tmp_path=None, **kw):
+    """A small agent: ``kind`` in :data:`AGENTS`; ``slot`` for PhysDreamer."""
+    sizes = SMALL | kw
+    if kind == "physdreamer":
+        return PhysDreamerAgent(make_dynamics(slot, robot, tmp_path), **sizes)
+    return DreamerAgent(use_proprio=kind == "dreamer_proprio", **sizes)
