@@ -283,14 +283,6 @@ def _resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([np.interp(target, arc, closed[:, k]) for k in range(2)], axis=1)
 
 
-def _smooth_closed(points: np.ndarray, sigma: float, step: float = 0.25) -> np.ndarray:
-    """Gaussian smoothing (sigma in m of arc) of a closed curve (M, 2), by circular FFT."""
-    dense = _resample_closed(points, step)
-    freq = np.fft.rfftfreq(len(dense), d=step)
-    gain = np.exp(-0.5 * (2.0 * np.pi * freq * sigma) ** 2)[:, None]
-    return np.fft.irfft(np.fft.rfft(dense, axis=0) * gain, n=len(dense), axis=0)
-
-
 def _polar_curve(radius: np.ndarray) -> np.ndarray:
     """Star-shaped closed curve from radii (M,) at evenly spaced angles → (M, 2), CCW."""
     theta = np.linspace(0.0, 2.0 * np.pi, len(radius), endpoint=False)
@@ -305,7 +297,7 @@ def _random_star_shore(rng: np.random.Generator) -> np.ndarray:
     Σ a_k < 0.93 and r > 0."""
     mean_radius = rng.uniform(*RADIUS_RANGE)
     k = np.arange(2, 9)
-    amplitude = rng.uniform(0.0, 1.0, len(k)) * 1.0 / k**1.5
+    amplitude = rng.uniform(0.0, k**-1.5)
     phase = rng.uniform(0.0, 2.0 * np.pi, len(k))
     shape = 1.0 + (amplitude * np.cos(np.outer(_THETA, k) + phase)).sum(axis=1)
     return _resample_closed(_polar_curve(mean_radius * shape), SHORE_SPACING)
@@ -345,7 +337,7 @@ def _opened(shore: np.ndarray, radius: float, tip_radius: float) -> np.ndarray:
     ``radius``, the land's convex corners (a peninsula's tip) ``tip_radius``.
 
     Morphological opening of the water, (water ⊖ (radius + tip_radius)) ⊕ radius, done with
-    polygon offsets; the shore ends up ``tip_radius`` further out on the water overall.
+    polygon offsets; elsewhere the shore moves ``tip_radius`` out onto the water.
     """
     eroded = follow_line(shore, radius + tip_radius)
     return follow_line(eroded[::-1], radius)[::-1]  # left of a clockwise polygon = outwards

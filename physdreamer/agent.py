@@ -18,7 +18,7 @@ from physdreamer.losses import ActorLoss, ValueLoss, WorldModelLoss
 from physdreamer.models import LaserDecoder, LaserEncoder, TanhNormalActor, mlp
 from physdreamer.policy import FilterPolicy, make_primer
 from physdreamer.rssm import RSSM, filter_sequence
-from physdreamer.world_model import WorldModel, reset_mask
+from physdreamer.world_model import WorldModel, reset_mask, reward_input_dim
 
 PROPRIO_DIM = 3
 
@@ -48,8 +48,7 @@ class _Agent(nn.Module):
         )
         env_feature = env_rssm.feature_dim
         dyn_feature = 0 if dynamics is None else dynamics.feature_dim
-        reward_in = {"env": env_feature, "env_and_dyn": env_feature + dyn_feature,
-                     "env_and_x": env_feature + PROPRIO_DIM}[reward_input]
+        reward_in = reward_input_dim(reward_input, env_feature, dyn_feature, PROPRIO_DIM)
         self.world_model = WorldModel(
             encoder, env_rssm, LaserDecoder(env_feature, n_beams, cnn_depth),
             mlp(reward_in, 1, reward_layers, reward_units), dynamics, action_dim=action_dim,

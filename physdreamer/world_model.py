@@ -36,6 +36,13 @@ REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
 X_HAT_TIMINGS = ("previous", "current")
 
 
+def reward_input_dim(reward_input: str, env_feature: int, dyn_feature: int, proprio_dim: int) -> int:
+    """Input size of the reward head for ``reward_input`` (see :class:`WorldModel`)."""
+    _check_choice("reward_input", reward_input, REWARD_INPUTS)
+    extra = {"env": 0, "env_and_dyn": dyn_feature, "env_and_x": proprio_dim}[reward_input]
+    return env_feature + extra
+
+
 def check_finite(batch: TensorDictBase, keys: list[NestedKey]) -> None:
     """Raise ValueError naming the first of ``keys`` holding a NaN or an infinity (one sync)."""
     finite = torch.stack([torch.isfinite(batch.get(key)).all() for key in keys])

@@ -2,6 +2,8 @@
 controllers, rendering and the demo."""
 
 import math
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -289,3 +291,8 @@ def test_demo_writes_a_png(tmp_path, capsys):
     assert out.stat().st_size > 1000
     assert set(stats) >= {"reward_distance", "reward_velocity"}
     assert "reward_distance" in capsys.readouterr().out
+
+
+def test_the_simulator_does_not_import_torch():
+    code = "import sys, envs, envs.demo; assert 'torch' not in sys.modules, 'torch imported'"
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -86,6 +86,12 @@ def test_beam_angles_are_body_frame_left_positive():
     right = (lidar.angles < -np.deg2rad(30)) & (lidar.angles > -np.deg2rad(120))
     np.testing.assert_allclose(ranges[right], 5 / np.cos(lidar.angles[right] + np.pi / 2), 1e-5)
     assert (ranges[lidar.angles > 0] == 20.0).all()
+    # facing away, 3 m from a wall of one long segment: the outer beams see it behind, the
+    # segment subtends an angle across the robot's back (±180°)
+    ranges = Lidar(np.array([[[5.0, -50.0], [5.0, 50.0]]])).scan(2.0, 0.0, np.pi)
+    back = np.abs(lidar.angles) > np.deg2rad(100)
+    np.testing.assert_allclose(ranges[back], -3 / np.cos(lidar.angles[back]), 1e-5)
+    assert (ranges[np.abs(lidar.angles) < np.deg2rad(90)] == 20.0).all()
 
 
 def test_ranges_are_clipped_and_no_return_reads_max_range():

@@ -187,6 +187,14 @@ def test_husky_tracks_its_twist_with_no_lateral_velocity():
     assert husky.body_velocity[0] == pytest.approx(HUSKY.max_speed, rel=1e-3)
 
 
+def test_husky_velocity_is_its_lagged_twist_under_random_actions():
+    husky = Husky(OPEN_WATER, (0.0, 0.0, 0.0))
+    for action in np.random.default_rng(1).uniform(-1, 1, (120, 2)):
+        husky.step(*action)
+        u, v, r = husky.body_velocity
+        np.testing.assert_allclose((u, v, r), (husky.twist[0], 0.0, husky.twist[1]), atol=1e-9)
+
+
 def test_husky_command_slew_and_lag():
     husky = Husky(OPEN_WATER, (0.0, 0.0, 0.0))
     husky._actuate(1.0, -1.0)

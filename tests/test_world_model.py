@@ -124,7 +124,7 @@ def test_world_model_overfits_a_fixed_batch_of_simulator_data(sim_batch, tmp_pat
     agent = make_agent("physdreamer", "learned", tmp_path=tmp_path)
     batch = sim_batch(batch=4, length=20)
     loss, _, _ = agent.losses()
-    optimizer = torch.optim.Adam(agent.world_model.parameters(), lr=2e-3)
+    optimizer = torch.optim.Adam(agent.world_model.parameters(), lr=6e-4)  # the paper's
     history = []
     for _ in range(200):
         losses, _ = loss(batch)

@@ -1,0 +1,87 @@
+"""Imagination: shapes for every slot, gradient paths (actions -> dynamics -> x_hat -> env
+transition -> reward), the x_hat timing, and lambda-returns against hand-computed values."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import AGENTS, ROBOTS, SLOTS, make_agent
+
+from physdreamer.imagination import imagine
+from physdreamer.losses import lambda_return
+
+
+def starts(agent, batch):
+    """Detached posterior latents of ``batch`` as imagination starts ``[B * T]``."""
+    _, actor_loss, _ = agent.losses()
+    with torch.no_grad():
+        return actor_loss.starts(agent.world_model.observe(batch))
+
+
+def actor_grad_norm(output: torch.Tensor, actor: torch.nn.Module) -> float:
+    grads = torch.autograd.grad(output.sum(), list(actor.parameters()), retain_graph=True,
+                                allow_unused=True)
+    return sum(float(g.abs().sum()) for g in grads if g is not None)
+
+
+def test_lambda_return_matches_hand_computed_values():
+    reward = torch.tensor([1.0, 2.0, 3.0]).reshape(1, 3, 1)
+    value = torch.tensor([10.0, 20.0, 30.0]).reshape(1, 3, 1)
+    bootstrap = torch.tensor([[40.0]])
+    # R2 = 3 + .5 (.5 * 40 + .5 * 40) = 23; R1 = 2 + .5 (.5 * 30 + .5 * 23) = 15.25;
+    # R0 = 1 + .5 (.5 * 20 + .5 * 15.25) = 9.8125
+    expected = torch.tensor([9.8125, 15.25, 23.0]).reshape(1, 3, 1)
+    torch.testing.assert_close(lambda_return(reward, value, bootstrap, 0.5, 0.5), expected)
+    # lambda = 1: discounted Monte Carlo with the bootstrap; lambda = 0: one-step TD targets
+    monte_carlo = lambda_return(reward, value, bootstrap, 0.5, 1.0)
+    assert monte_carlo[0, 0, 0].item() == pytest.approx(1 + 0.5 * 2 + 0.25 * 3 + 0.125 * 40)
+    one_step = lambda_return(reward, value, bootstrap, 0.5, 0.0)
+    torch.testing.assert_close(one_step.flatten(), torch.tensor([11.0, 17.0, 23.0]))
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("kind, slot", [("physdreamer", s) for s in SLOTS] + [(a, None) for a in AGENTS[1:]])
+def test_imagined_trajectory_keys_and_shapes(kind, slot, robot, sim_batch, tmp_path):
+    agent = make_agent(kind, slot, robot, tmp_path)
+    start = starts(agent, sim_batch(robot, batch=2, length=6))
+    trajectory = imagine(start, agent.actor, agent.world_model, horizon=4)
+    feature_dim = agent.world_model.feature_dim
+    assert trajectory.batch_size == (12, 4)
+    assert trajectory["feature"].shape == (12, 4, feature_dim)
+    assert trajectory["action"].abs().max() <= 1.0
+    assert ("proprio" in trajectory.keys()) == (kind == "physdreamer")
+    if kind == "physdreamer":
+        assert trajectory["proprio"].shape == (12, 4, 3)
+        assert feature_dim == 24 + 6 + agent.dynamics.feature_dim
+
+
+@pytest.mark.parametrize("slot", SLOTS)
+@pytest.mark.parametrize("timing", ["previous", "current"])
+def test_actions_reach_imagined_rewards_through_dynamics_and_env_transitions(
+    slot, timing, sim_batch, tmp_path
+):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", slot, "heron", tmp_path, init_std=0.5, x_hat_timing=timing)
+    model = agent.world_model
+    trajectory = imagine(starts(agent, sim_batch(length=8)), agent.actor, model, horizon=3)
+    env_feature = trajectory["feature"][..., : model.env_feature_dim]
+    # the actor reads stop-gradient features: its parameters influence later latents only
+    # through the actions, i.e. through the dynamics prior (-> x_hat) and the env transition
+    first_env = actor_grad_norm(env_feature[:, 0], agent.actor)
+    second_env = actor_grad_norm(env_feature[:, 1], agent.actor)
+    dyn_feature = trajectory["feature"][:, 0, model.env_feature_dim :]
+    if timing == "previous":  # S_env_1 consumed x_hat_0, decoded before the first action
+        assert first_env == 0.0
+    else:  # S_env_1 consumed x_hat_1 = decode(dynamics prior(a_0))
+        assert first_env > 0.0
+    assert second_env > 0.0 and actor_grad_norm(dyn_feature, agent.actor) > 0.0
+    reward = model.predict_reward(trajectory["feature"], trajectory["proprio"])
+    assert actor_grad_norm(reward[:, 1], agent.actor) > 0.0
+    if slot != "learned":
+        assert all(p.grad is None for p in agent.dynamics.parameters())
+
+
+def test_baseline_actions_drive_the_env_transition_directly(sim_batch):
+    agent = make_agent("dreamer", init_std=0.5)
+    trajectory = imagine(starts(agent, sim_batch(length=8)), agent.actor, agent.world_model, 3)
+    assert actor_grad_norm(trajectory["feature"][:, 0], agent.actor) > 0.0

@@ -1,0 +1,139 @@
+"""The learner: frozen slot untouched and gradient isolation, the learned slot's schedule,
+transfer mode, exact checkpoint round trip, and dynamics pretraining vs constant velocity."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import collect, make_agent, slices
+
+from physdreamer.agent import predict_open_loop
+from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.dynamics import LearnedDynamics
+from physdreamer.learner import Learner, pretrain_dynamics
+
+
+def snapshot(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def changed(module: torch.nn.Module, before: dict[str, torch.Tensor]) -> bool:
+    return any(not torch.equal(v, before[k]) for k, v in module.state_dict().items())
+
+
+def test_frozen_slot_is_bit_identical_and_passes_gradients_to_the_actor(sim_batch, tmp_path):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "frozen", tmp_path=tmp_path, init_std=1.0)
+    learner = Learner(agent, dynamics_train_every=1, dynamics_train_steps=1)
+    dynamics, actor = snapshot(agent.dynamics), snapshot(agent.actor)
+    batch = sim_batch(batch=3, length=10)
+    for _ in range(20):
+        metrics = learner.update(batch)
+    assert learner.num_updates == 20 and learner.num_dynamics_updates == 0
+    assert learner.optimizers["dynamics"] is None
+    assert not changed(agent.dynamics, dynamics) and changed(agent.actor, actor)
+    assert all(p.grad is None for p in agent.dynamics.parameters())
+    assert metrics["grad_norm_actor"] > 0
+    # the actor loss alone: gradients reach the actor and nothing of the world model or value
+    agent.zero_grad(set_to_none=True)
+    _, latents = learner.world_model_loss(batch)
+    losses, _ = learner.actor_loss(latents)
+    losses["loss_actor"].backward()
+    assert all(p.grad is not None for p in agent.actor.parameters())
+    assert sum(float(p.grad.abs().sum()) for p in agent.actor.parameters()) > 0
+    held_out = list(agent.world_model.parameters()) + list(agent.value.parameters())
+    assert all(p.grad is None for p in held_out)
+    assert all(p.requires_grad for p in agent.world_model.env_model_parameters())
+
+
+def test_learned_dynamics_steps_exactly_on_its_schedule(sim_batch, tmp_path):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "learned", tmp_path=tmp_path)
+    learner = Learner(agent, dynamics_train_every=3, dynamics_train_steps=2)
+    steps_at: list[int] = []
+    learner.optimizers["dynamics"].register_step_post_hook(
+        lambda *_: steps_at.append(learner.num_updates)
+    )
+    batch, drawn = sim_batch(length=10), []
+
+    def dynamics_batches():
+        drawn.append(1)
+        return batch
+
+    for update in range(1, 8):
+        before = snapshot(agent.dynamics)
+        metrics = learner.update(batch, dynamics_batches)
+        assert changed(agent.dynamics, before) == (update % 3 == 0), update
+        assert ("loss_dyn_kl" in metrics) == (update % 3 == 0)
+    assert steps_at == [3, 3, 6, 6] and len(drawn) == 4 and learner.num_dynamics_updates == 4
+
+
+@pytest.mark.parametrize("train_reward", [True, False])
+def test_transfer_mode_keeps_the_environment_model(train_reward, sim_batch, tmp_path):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "frozen", tmp_path=tmp_path)
+    learner = Learner(agent, train_env_model=False, train_reward=train_reward)
+    model = agent.world_model
+    env_parts = [model.encoder, model.env_rssm, model.laser_decoder]
+    before = [snapshot(m) for m in env_parts]
+    reward, actor, value = snapshot(model.reward_head), snapshot(agent.actor), snapshot(agent.value)
+    for _ in range(3):
+        learner.update(sim_batch(length=10))
+    assert not any(changed(m, b) for m, b in zip(env_parts, before))
+    assert changed(model.reward_head, reward) == train_reward
+    assert changed(agent.actor, actor) and changed(agent.value, value)
+
+
+def test_checkpoint_round_trip_reproduces_the_next_update(sim_batch, tmp_path):
+    def build(seed: int):
+        torch.manual_seed(seed)
+        agent = make_agent("physdreamer", "learned", tmp_path=tmp_path)
+        return agent, Learner(agent, dynamics_train_every=3, dynamics_train_steps=2)
+
+    batch = sim_batch(length=10)
+    agent, learner = build(0)
+    for _ in range(2):
+        learner.update(batch)
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, modules={"agent": agent}, optimizers={"learner": learner},
+                    counters={}, meta={})
+    expected = learner.update(batch)  # the 3rd update also runs the dynamics schedule
+
+    fresh_agent, fresh_learner = build(1)
+    load_checkpoint(path, modules={"agent": fresh_agent}, optimizers={"learner": fresh_learner},
+                    expected_meta={})
+    assert (fresh_learner.num_updates, fresh_learner.num_dynamics_updates) == (2, 0)
+    assert fresh_learner.update(batch) == expected
+    assert fresh_learner.num_dynamics_updates == 2
+
+
+def open_loop_errors(dynamics: LearnedDynamics, batch) -> tuple[float, float]:
+    """MAE of the 45-step open-loop prediction after 5 observed steps, and of constant velocity."""
+    predicted, truth = predict_open_loop(dynamics, batch, observed=5, horizon=45)
+    constant = batch["proprio"][:, 4:5].expand_as(truth)
+    return (predicted - truth).abs().mean().item(), (constant - truth).abs().mean().item()
+
+
+def pretrained_errors(robot: str, env_steps: int, updates: int, lr: float) -> tuple[float, float]:
+    torch.manual_seed(0)
+    train, test = collect(robot, env_steps, seed=0), slices(collect(robot, 1500, seed=99), 64, 50)
+    draws = iter(range(updates))
+    dynamics = LearnedDynamics()
+    history = pretrain_dynamics(
+        dynamics, lambda: slices(train, 16, 50, seed=next(draws)), updates, lr=lr, progress=False
+    )
+    assert len(history) == updates and set(history[0]) == {"loss_dyn_kl", "loss_dyn_reco"}
+    with torch.no_grad():
+        return open_loop_errors(dynamics, test)
+
+
+def test_pretrained_dynamics_beats_constant_velocity_fast():
+    model, constant = pretrained_errors("heron", env_steps=3000, updates=800, lr=1e-3)
+    assert model <= 0.5 * constant, (model, constant)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["heron", "husky"])
+def test_pretrained_dynamics_beats_constant_velocity(robot):
+    model, constant = pretrained_errors(robot, env_steps=20_000, updates=3000, lr=1e-3)
+    assert model <= 0.5 * constant, (model, constant)
