@@ -47,6 +47,14 @@ class _CellCandidates:
         self.start_t, self.edge_t = np.ascontiguousarray(start.T), np.ascontiguousarray(edge.T)
 
 
+DEFAULT_FOV = float(np.deg2rad(255.0))
+
+
+def beam_angles(n_beams: int, fov: float = DEFAULT_FOV) -> np.ndarray:
+    """(n_beams,) body-frame beam angles: 0 = forward, positive to the left, evenly over ``fov``."""
+    return np.linspace(-fov / 2.0, fov / 2.0, n_beams)
+
+
 class Lidar:
     """A planar laser scanner against fixed segments (the shoreline).
 
@@ -59,7 +67,7 @@ class Lidar:
         self,
         segments: np.ndarray,
         n_beams: int = 256,
-        fov: float = np.deg2rad(255.0),
+        fov: float = DEFAULT_FOV,
         min_range: float = 0.3,
         max_range: float = 20.0,
         cell_size: float = 5.0,
@@ -76,7 +84,7 @@ class Lidar:
         self.min_range = float(min_range)
         self.max_range = float(max_range)
         self.cell_size = float(cell_size)
-        self.angles = np.linspace(-fov / 2.0, fov / 2.0, n_beams)
+        self.angles = beam_angles(n_beams, fov)
         self._step = self.angles[1] - self.angles[0]
         self._turn = 2.0 * np.pi / self._step  # one full turn, in beams
         self._cos = np.cos(self.angles)

@@ -95,12 +95,7 @@ class ScriptedPolicy(TensorDictModuleBase):
 
 
 def scripted_policy(robot: DictConfig) -> ScriptedPolicy:
-    """The scripted controller of ``robot`` (its beam layout from the simulator itself)."""
-    import gymnasium as gym
+    """The scripted controller of ``robot``, for the simulator's beam layout."""
+    from envs.lidar import beam_angles
 
-    import envs  # noqa: F401
-
-    probe = gym.make(robot.env_id, n_beams=robot.n_beams)
-    angles = probe.unwrapped.lidar.angles
-    probe.close()
-    return ScriptedPolicy(robot.name, angles, target_speed=robot.target_speed)
+    return ScriptedPolicy(robot.name, beam_angles(robot.n_beams), target_speed=robot.target_speed)
