@@ -18,12 +18,12 @@ import gymnasium as gym
 import numpy as np
 
 from envs.lakes import Lake, evaluation_lake, held_out_lake, random_lake
-from envs.lidar import Lidar
+from envs.lidar import DEFAULT_FOV, Lidar
 from envs.params import ROBOTS, Perturbation
 from envs.render import LakeRenderer
 from envs.robots import Robot, make_robot
 
-LASER_FOV = math.radians(255.0)
+LASER_FOV = DEFAULT_FOV
 LASER_MIN_RANGE = 0.3  # m
 LASER_MAX_RANGE = 20.0  # m
 PROPRIO_LIMIT = 5.0  # |u|, |v|, |r| bound of the observation space

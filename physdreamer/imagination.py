@@ -49,7 +49,8 @@ def imagine(
         actions.append(action)
         x_hats.append(x_hat)
     out = TensorDict(
-        feature=torch.stack(features, 1), action=torch.stack(actions, 1),
+        feature=torch.stack(features, 1),
+        action=torch.stack(actions, 1),
         batch_size=[num, horizon],
     )
     if dynamics is not None:

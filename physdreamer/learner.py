@@ -2,8 +2,10 @@
 schedule, actor, value) and the stand-alone pretraining of a learned dynamics model.
 
 Each objective has its own Adam and grad-norm clip (DESIGN §4). The world-model pass happens
-first; imagination starts from its detached posteriors, so no actor gradient can reach the
-world model (``ActorLoss`` also holds world model and value out of its graph).
+first; imagination starts from its detached posteriors, and every step differentiates its loss
+w.r.t. its own parameters only (``torch.autograd.grad``), so no actor gradient lands in the
+world model or the value, and no value gradient in the actor (``ActorLoss`` also holds the world
+model out of its graph).
 """
 
 from __future__ import annotations
@@ -22,12 +24,18 @@ OPTIMIZERS = ("model", "dynamics", "actor", "value")
 
 
 def clipped_step(
-    optimizer: torch.optim.Optimizer, params: list[nn.Parameter], loss: torch.Tensor, clip: float
+    optimizer: torch.optim.Optimizer,
+    params: list[nn.Parameter],
+    loss: torch.Tensor,
+    clip: float,
+    retain_graph: bool = False,
 ) -> torch.Tensor:
-    """Zero grads, backprop ``loss``, clip the grad norm of ``params`` to ``clip``, step; returns
-    the norm before clipping (a tensor: no sync)."""
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
+    """Set the grads of ``params`` (and of nothing else: ``torch.autograd.grad``) to those of
+    ``loss``, clip their norm to ``clip``, step; returns the norm before clipping (a tensor: no
+    sync)."""
+    grads = torch.autograd.grad(loss, params, retain_graph=retain_graph, allow_unused=True)
+    for param, grad in zip(params, grads, strict=True):
+        param.grad = grad
     norm = nn.utils.clip_grad_norm_(params, clip, foreach=True)
     optimizer.step()
     return norm
@@ -40,7 +48,7 @@ def _sum_losses(losses: TensorDict) -> torch.Tensor:
 def _to_floats(metrics: dict[str, torch.Tensor]) -> dict[str, float]:
     """One sync for all metrics."""
     values = torch.stack([v.detach().float().reshape(()) for v in metrics.values()]).tolist()
-    return dict(zip(metrics, values))
+    return dict(zip(metrics, values, strict=True))
 
 
 def _adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam | None:
@@ -52,31 +60,41 @@ class Learner:
     """Trains ``agent`` (a PhysDreamer or Dreamer agent).
 
     ``dynamics_train_every`` / ``dynamics_train_steps``: a trainable (learned) dynamics slot runs
-    ``dynamics_train_steps`` updates of its own after every ``dynamics_train_every``-th update.
+    ``dynamics_train_steps`` updates of its own after every ``dynamics_train_every``-th update
+    (ignored for the other slots).
     ``train_env_model=False`` (transfer): encoder, environment RSSM and laser decoder are in no
     optimizer and run without gradient; the reward head trains iff ``train_reward``.
     """
 
     def __init__(
-        self, agent: nn.Module, *, model_lr: float = 6e-4, actor_lr: float = 8e-5,
-        value_lr: float = 8e-5, dynamics_lr: float = 2e-4, grad_clip: float = 100.0,
-        dynamics_train_every: int = 10, dynamics_train_steps: int = 50,
-        train_env_model: bool = True, train_reward: bool = True,
+        self,
+        agent: nn.Module,
+        *,
+        model_lr: float = 6e-4,
+        actor_lr: float = 8e-5,
+        value_lr: float = 8e-5,
+        dynamics_lr: float = 2e-4,
+        grad_clip: float = 100.0,
+        dynamics_train_every: int = 10,
+        dynamics_train_steps: int = 50,
+        train_env_model: bool = True,
+        train_reward: bool = True,
     ) -> None:
-        if dynamics_train_every < 1 or dynamics_train_steps < 0:
+        dynamics = agent.dynamics
+        self.trains_dynamics = dynamics is not None and dynamics.trainable
+        if self.trains_dynamics and (dynamics_train_every < 1 or dynamics_train_steps < 0):
             raise ValueError(
-                f"need dynamics_train_every >= 1 and dynamics_train_steps >= 0, got "
-                f"{dynamics_train_every}, {dynamics_train_steps}"
+                f"a learned dynamics slot needs dynamics_train_every >= 1 and "
+                f"dynamics_train_steps >= 0, got {dynamics_train_every}, {dynamics_train_steps}"
             )
         self.agent, self.grad_clip = agent, grad_clip
-        self.dynamics_train_every, self.dynamics_train_steps = dynamics_train_every, dynamics_train_steps
+        self.dynamics_train_every = dynamics_train_every
+        self.dynamics_train_steps = dynamics_train_steps
         world_model = agent.world_model
         self.world_model_loss, self.actor_loss, self.value_loss = agent.losses(train_env_model)
         model_params = world_model.env_model_parameters() if train_env_model else []
         if train_reward:
             model_params += list(world_model.reward_head.parameters())
-        dynamics = agent.dynamics
-        self.trains_dynamics = dynamics is not None and dynamics.trainable
         self.dynamics_loss = (
             DynamicsLoss(dynamics, free_nats=agent.free_nats_dyn) if self.trains_dynamics else None
         )
@@ -91,8 +109,10 @@ class Learner:
         self.num_updates = 0
         self.num_dynamics_updates = 0
 
-    def _step(self, name: str, loss: torch.Tensor) -> torch.Tensor:
-        return clipped_step(self.optimizers[name], self.params[name], loss, self.grad_clip)
+    def _step(self, name: str, loss: torch.Tensor, retain_graph: bool = False) -> torch.Tensor:
+        return clipped_step(
+            self.optimizers[name], self.params[name], loss, self.grad_clip, retain_graph
+        )
 
     def update(
         self, batch: TensorDict, dynamics_batches: Callable[[], TensorDict] | None = None
@@ -101,32 +121,52 @@ class Learner:
         draw from ``dynamics_batches`` (default: ``batch`` again). Returns float metrics:
         ``loss_*`` of each objective (dynamics ones averaged over its steps, present only on
         updates that ran them) and ``grad_norm_*``."""
-        metrics: dict[str, torch.Tensor] = {}
-        model_losses, latents = self.world_model_loss(batch)
-        metrics.update(model_losses.items())
-        if self.optimizers["model"] is not None:
-            metrics["grad_norm_model"] = self._step("model", _sum_losses(model_losses))
-        self.num_updates += 1
-        if self.trains_dynamics and self.num_updates % self.dynamics_train_every == 0:
-            metrics.update(self._train_dynamics(dynamics_batches or (lambda: batch)))
-        actor_losses, trajectory = self.actor_loss(latents)
-        metrics["grad_norm_actor"] = self._step("actor", actor_losses["loss_actor"])
-        value_losses = self.value_loss(trajectory)
-        metrics["grad_norm_value"] = self._step("value", value_losses["loss_value"])
-        metrics.update(actor_losses.items())
-        metrics.update(value_losses.items())
+        metrics, latents = self.update_world_model(batch)
+        if self.dynamics_due():
+            metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
+        actor_metrics, trajectory = self.update_actor(latents)
+        metrics.update(actor_metrics)
+        metrics.update(self.update_value(trajectory))
         return _to_floats(metrics)
 
-    def _train_dynamics(self, sample: Callable[[], TensorDict]) -> dict[str, torch.Tensor]:
+    def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
+        """World-model step (validates ``batch`` first); counts an update. Returns its metrics
+        and the detached posterior latents ``[B, T + 1]``."""
+        losses, latents = self.world_model_loss(batch)
+        metrics = dict(losses.items())
+        if self.optimizers["model"] is not None:
+            metrics["grad_norm_model"] = self._step("model", _sum_losses(losses))
+        self.num_updates += 1
+        return metrics, latents
+
+    def dynamics_due(self) -> bool:
+        """Whether the learned slot's schedule asks for its updates after this update."""
+        return self.trains_dynamics and self.num_updates % self.dynamics_train_every == 0
+
+    def update_dynamics(self, sample: Callable[[], TensorDict]) -> dict[str, torch.Tensor]:
+        """``dynamics_train_steps`` updates of the learned slot on slices from ``sample()``;
+        returns their mean losses."""
         history = []
         for _ in range(self.dynamics_train_steps):
             losses = self.dynamics_loss(sample())
             self._step("dynamics", _sum_losses(losses))
             self.num_dynamics_updates += 1
             history.append(losses.detach())
-        if not history:
-            return {}
-        return dict(torch.stack(history).mean(0).items())
+        return dict(torch.stack(history).mean(0).items()) if history else {}
+
+    def update_actor(self, latents: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
+        """Actor step through imagination from ``latents``; returns its metrics and the
+        imagined trajectory for :meth:`update_value` (whose value predictions share this graph,
+        hence ``retain_graph``)."""
+        losses, trajectory = self.actor_loss(latents)
+        grad_norm = self._step("actor", losses["loss_actor"], retain_graph=True)
+        return dict(losses.items()) | {"grad_norm_actor": grad_norm}, trajectory
+
+    def update_value(self, trajectory: TensorDict) -> dict[str, torch.Tensor]:
+        """Value step on the imagined ``trajectory``."""
+        losses = self.value_loss(trajectory)
+        grad_norm = self._step("value", losses["loss_value"])
+        return dict(losses.items()) | {"grad_norm_value": grad_norm}
 
     def state_dict(self) -> dict:
         """Optimiser states and counters (the modules are saved with ``agent.state_dict()``)."""
@@ -140,7 +180,9 @@ class Learner:
         expected = {k for k, o in self.optimizers.items() if o is not None}
         saved = set(state_dict["optimizers"])
         if saved != expected:
-            raise ValueError(f"learner state has optimizers {sorted(saved)}, expected {sorted(expected)}")
+            raise ValueError(
+                f"learner state has optimizers {sorted(saved)}, expected {sorted(expected)}"
+            )
         for name in expected:
             self.optimizers[name].load_state_dict(state_dict["optimizers"][name])
         self.num_updates = int(state_dict["num_updates"])
@@ -148,8 +190,13 @@ class Learner:
 
 
 def pretrain_dynamics(
-    dynamics: LearnedDynamics, sample: Callable[[], TensorDict], steps: int, lr: float = 2e-4,
-    grad_clip: float = 100.0, progress: bool = True, free_nats: float = 1.5,
+    dynamics: LearnedDynamics,
+    sample: Callable[[], TensorDict],
+    steps: int,
+    lr: float = 2e-4,
+    grad_clip: float = 100.0,
+    progress: bool = True,
+    free_nats: float = 1.5,
 ) -> list[dict[str, float]]:
     """Train ``dynamics`` alone for ``steps`` updates on slices drawn from ``sample()`` (replay of
     any policy's data); returns each step's ``loss_dyn_kl`` / ``loss_dyn_reco``."""

@@ -21,12 +21,19 @@ from torchrl.objectives import LossModule
 from physdreamer.dynamics.learned import LearnedDynamics
 from physdreamer.imagination import imagine
 from physdreamer.models import TanhNormalActor
-from physdreamer.world_model import WorldModel, check_finite, observed_sequence, previous_sequence
-from physdreamer.world_model import reset_mask
+from physdreamer.world_model import (
+    WorldModel,
+    check_finite,
+    observed_sequence,
+    previous_sequence,
+    reset_mask,
+)
 
 
 def gaussian_kl(
-    post_mean: torch.Tensor, post_std: torch.Tensor, prior_mean: torch.Tensor,
+    post_mean: torch.Tensor,
+    post_std: torch.Tensor,
+    prior_mean: torch.Tensor,
     prior_std: torch.Tensor,
 ) -> torch.Tensor:
     """KL(post || prior) of diagonal Gaussians, summed over the last dim: ``[*B, D] -> [*B]``."""
@@ -38,7 +45,9 @@ def gaussian_kl(
 def kl_free_nats(sequence: TensorDictBase, free_nats: float) -> torch.Tensor:
     """``max(mean_{B,K} KL(post || prior), free_nats)`` of a filtered sequence (free nats on the
     mean, as in Dreamer v1)."""
-    kl = gaussian_kl(*(sequence.get(k) for k in ("post_mean", "post_std", "prior_mean", "prior_std")))
+    kl = gaussian_kl(
+        *(sequence.get(k) for k in ("post_mean", "post_std", "prior_mean", "prior_std"))
+    )
     return kl.mean().clamp_min(free_nats)
 
 
@@ -48,7 +57,10 @@ def gaussian_nll(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor
 
 
 def lambda_return(
-    reward: torch.Tensor, value: torch.Tensor, bootstrap: torch.Tensor, gamma: float,
+    reward: torch.Tensor,
+    value: torch.Tensor,
+    bootstrap: torch.Tensor,
+    gamma: float,
     lmbda: float,
 ) -> torch.Tensor:
     """Dreamer v1 lambda-return over time dim 1: ``reward, value [N, H', 1]``, ``bootstrap
@@ -121,7 +133,8 @@ class WorldModelLoss(LossModule):
         self, world_model: WorldModel, *, free_nats: float = 3.0, train_env_model: bool = True
     ) -> None:
         super().__init__()
-        self.world_model, self.free_nats, self.train_env_model = world_model, free_nats, train_env_model
+        self.world_model = world_model
+        self.free_nats, self.train_env_model = free_nats, train_env_model
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -138,7 +151,8 @@ class WorldModelLoss(LossModule):
         mask = latents["keep"][:, 1:].to(reward.dtype)
         reward_nll = gaussian_nll(reward, batch.get(("next", "reward")))
         losses = TensorDict(
-            loss_model_kl=kl, loss_model_reco=laser.mean(),
+            loss_model_kl=kl,
+            loss_model_reco=laser.mean(),
             loss_model_reward=(reward_nll * mask).sum() / mask.sum(),
         )
         return losses, latents.detach()
@@ -184,17 +198,19 @@ class ActorLoss(LossModule):
     Starts: every posterior latent ``k = 1..T`` of the world-model pass (``B x T`` of them, or a
     random ``imagine_subsample`` of them). With ``H`` imagined latents ``s_1..s_H``, reward and
     value are the heads' means on them, ``R`` (:func:`lambda_return`) covers ``s_1..s_{H-1}``
-    bootstrapped with ``v(s_H)``, and ``discount = gamma^t``. Only the actor's parameters get
-    gradients: world model, dynamics and value are held out (gradients flow through them).
-    Returns ``(losses, trajectory [N, H - 1])`` with ``"feature"``, ``"lambda_target"`` and
-    ``"discount"`` for :class:`ValueLoss`.
+    bootstrapped with ``v(s_H)``, and ``discount = gamma^t``. The world model (dynamics slot
+    included) is held out of the graph: gradients flow through it and none lands in it. The
+    value head is not held out, so that :class:`ValueLoss` reuses its predictions instead of
+    running it again: differentiate ``loss_actor`` w.r.t. the actor's parameters only (the
+    learner does, with ``torch.autograd.grad``). Returns ``(losses, trajectory [N, H - 1])`` with
+    ``"feature"``, ``"state_value"`` (attached), ``"lambda_target"`` and ``"discount"``.
     """
 
     @dataclass
     class _AcceptedKeys:
         """Keys written to the trajectory."""
 
-        feature: NestedKey = "feature"
+        value: NestedKey = "state_value"
         lambda_target: NestedKey = "lambda_target"
         discount: NestedKey = "discount"
 
@@ -202,8 +218,14 @@ class ActorLoss(LossModule):
     default_keys = _AcceptedKeys
 
     def __init__(
-        self, actor: TanhNormalActor, value: nn.Module, world_model: WorldModel, *,
-        horizon: int = 15, gamma: float = 0.97, lmbda: float = 0.95,
+        self,
+        actor: TanhNormalActor,
+        value: nn.Module,
+        world_model: WorldModel,
+        *,
+        horizon: int = 15,
+        gamma: float = 0.97,
+        lmbda: float = 0.95,
         imagine_subsample: int | None = None,
     ) -> None:
         super().__init__()
@@ -219,34 +241,42 @@ class ActorLoss(LossModule):
         """Imagination starts ``[N]`` from world-model latents ``[B, T + 1]``."""
         start = latents[:, 1:].reshape(-1)
         if self.imagine_subsample is not None and self.imagine_subsample < start.shape[0]:
-            start = start[torch.randperm(start.shape[0], device=start.device)[: self.imagine_subsample]]
+            start = start[
+                torch.randperm(start.shape[0], device=start.device)[: self.imagine_subsample]
+            ]
         return start
 
     def forward(self, latents: TensorDictBase) -> tuple[TensorDict, TensorDict]:
         model, keys = self.world_model, self.tensor_keys
-        with parameters_held_out(model, self.value):
+        with parameters_held_out(model):
             trajectory = imagine(self.starts(latents), self.actor, model, self.horizon)
-            feature = trajectory["feature"]
-            reward = model.predict_reward(feature, trajectory.get("proprio", None))
-            value = self.value(feature)
-        returns = lambda_return(reward[:, :-1], value[:, :-1], value[:, -1], self.gamma, self.lmbda)
+            feature, proprio = trajectory["feature"], trajectory.get("proprio", None)
+            reward = model.predict_reward(
+                feature[:, :-1], None if proprio is None else proprio[:, :-1]
+            )
+        value = self.value(feature)
+        returns = lambda_return(reward, value[:, :-1], value[:, -1], self.gamma, self.lmbda)
         steps = returns.shape[1]
         discount = self.gamma ** torch.arange(steps, device=returns.device, dtype=returns.dtype)
         discount = discount.reshape(1, steps, 1).expand_as(returns)
         out = trajectory[:, :-1]
+        out.set(keys.value, value[:, :-1])
         out.set(keys.lambda_target, returns.detach())
         out.set(keys.discount, discount)
         return TensorDict(loss_actor=-(discount * returns).mean()), out
 
 
 class ValueLoss(LossModule):
-    """Value regression on the imagined trajectory: ``mean(discount * 0.5 (v(sg s) - sg R)^2)``."""
+    """Value regression on the imagined trajectory, ``mean(discount * 0.5 (v(s) - sg R)^2)``,
+    from the predictions :class:`ActorLoss` made (``"state_value"``): their graph also runs
+    through the imagination, so differentiate ``loss_value`` w.r.t. the value's parameters only
+    (this is Dreamer's ``v(sg s)``; the learner does it with ``torch.autograd.grad``)."""
 
     @dataclass
     class _AcceptedKeys:
         """Trajectory keys read."""
 
-        feature: NestedKey = "feature"
+        value: NestedKey = "state_value"
         lambda_target: NestedKey = "lambda_target"
         discount: NestedKey = "discount"
 
@@ -262,6 +292,5 @@ class ValueLoss(LossModule):
 
     def forward(self, trajectory: TensorDictBase) -> TensorDict:
         keys = self.tensor_keys
-        prediction = self.value(trajectory.get(keys.feature).detach())
-        squared = gaussian_nll(prediction, trajectory.get(keys.lambda_target)).unsqueeze(-1)
-        return TensorDict(loss_value=(trajectory.get(keys.discount) * squared).mean())
+        squared = gaussian_nll(trajectory.get(keys.value), trajectory.get(keys.lambda_target))
+        return TensorDict(loss_value=(trajectory.get(keys.discount)[..., 0] * squared).mean())

@@ -16,10 +16,10 @@ CHANNEL_MULTIPLIERS = (1, 2, 3, 4, 8)  # 32-64-96-128-256 at depth 32
 
 
 def mlp(in_dim: int, out_dim: int, layers: int, units: int) -> nn.Sequential:
-    """``layers`` hidden ELU layers of ``units``, then a linear output: ``[*B, in] -> [*B, out]``."""
+    """``layers`` hidden ELU layers of ``units``, then a linear layer: ``[*B, in] -> [*B, out]``."""
     sizes = [in_dim] + [units] * layers
     modules: list[nn.Module] = []
-    for size_in, size_out in zip(sizes[:-1], sizes[1:]):
+    for size_in, size_out in zip(sizes[:-1], sizes[1:], strict=True):
         modules += [nn.Linear(size_in, size_out), nn.ELU()]
     modules.append(nn.Linear(sizes[-1], out_dim))
     return nn.Sequential(*modules)
@@ -31,33 +31,39 @@ def inverse_range(laser: torch.Tensor, min_range: float) -> torch.Tensor:
     return laser.clamp_min(min_range).reciprocal() - 0.5
 
 
-def _conv_lengths(n_beams: int, layers: int, kernel: int, stride: int) -> list[int]:
+def _conv_lengths(n_beams: int, kernel: int, stride: int) -> list[int]:
+    """Lengths through the conv stack: all 5 layers, or as many as a short scan allows."""
     lengths = [n_beams]
-    for _ in range(layers):
+    while len(lengths) <= len(CHANNEL_MULTIPLIERS) and lengths[-1] >= kernel:
         lengths.append((lengths[-1] - kernel) // stride + 1)
-    if lengths[-1] < 1:
-        raise ValueError(f"{n_beams} beams are too few for {layers} conv layers (k{kernel} s{stride})")
+    if len(lengths) == 1:
+        raise ValueError(f"{n_beams} beams are too few for a conv layer of kernel {kernel}")
     return lengths
 
 
 class LaserEncoder(nn.Module):
     """Conv1d encoder of a scan: ``laser [*B, L]`` (ranges, m) -> ``embed [*B, out_dim]``.
 
-    5 layers, kernel 6, stride 2, channels ``depth * (1, 2, 3, 4, 8)``, ELU; 256 beams -> 256 x 4 =
-    1024 features at ``depth=32``.
+    5 layers, kernel 6, stride 2, channels ``depth * (1, 2, 3, 4, 8)``, ReLU (Dreamer v1's conv
+    activation); 256 beams -> 256 x 4 = 1024 features at ``depth=32``. A scan too short for 5
+    layers (e.g. 64 beams in a smoke test) keeps the first layers that fit.
     """
 
     def __init__(
-        self, n_beams: int = 256, depth: int = 32, kernel: int = 6, stride: int = 2,
+        self,
+        n_beams: int = 256,
+        depth: int = 32,
+        kernel: int = 6,
+        stride: int = 2,
         min_range: float = 0.1,
     ) -> None:
         super().__init__()
-        channels = [1] + [depth * m for m in CHANNEL_MULTIPLIERS]
-        self.lengths = _conv_lengths(n_beams, len(CHANNEL_MULTIPLIERS), kernel, stride)
+        self.lengths = _conv_lengths(n_beams, kernel, stride)
+        channels = [1] + [depth * m for m in CHANNEL_MULTIPLIERS[: len(self.lengths) - 1]]
         self.n_beams, self.min_range = n_beams, min_range
         layers: list[nn.Module] = []
-        for c_in, c_out in zip(channels[:-1], channels[1:]):
-            layers += [nn.Conv1d(c_in, c_out, kernel, stride), nn.ELU()]
+        for c_in, c_out in zip(channels[:-1], channels[1:], strict=True):
+            layers += [nn.Conv1d(c_in, c_out, kernel, stride), nn.ReLU()]
         self.net = nn.Sequential(*layers)
         self.out_channels = channels[-1]
         self.out_dim = channels[-1] * self.lengths[-1]
@@ -70,24 +76,28 @@ class LaserEncoder(nn.Module):
 
 class LaserDecoder(nn.Module):
     """Mirror of :class:`LaserEncoder`: ``feature [*B, F]`` -> predicted ``1/r - 0.5`` ``[*B, L]``
-    (the mean of a unit Gaussian). Transposed convs with the output paddings that restore the
-    encoder's lengths exactly."""
+    (the mean of a unit Gaussian). Transposed convs (ReLU) with the output paddings that restore
+    the encoder's lengths exactly."""
 
     def __init__(
-        self, feature_dim: int, n_beams: int = 256, depth: int = 32, kernel: int = 6,
+        self,
+        feature_dim: int,
+        n_beams: int = 256,
+        depth: int = 32,
+        kernel: int = 6,
         stride: int = 2,
     ) -> None:
         super().__init__()
-        channels = [depth * m for m in reversed(CHANNEL_MULTIPLIERS)] + [1]
-        lengths = _conv_lengths(n_beams, len(CHANNEL_MULTIPLIERS), kernel, stride)[::-1]
+        lengths = _conv_lengths(n_beams, kernel, stride)[::-1]
+        channels = [depth * m for m in reversed(CHANNEL_MULTIPLIERS[: len(lengths) - 1])] + [1]
         self.n_beams, self.start_channels, self.start_length = n_beams, channels[0], lengths[0]
         self.project = nn.Linear(feature_dim, channels[0] * lengths[0])
         layers: list[nn.Module] = []
-        for i, (c_in, c_out) in enumerate(zip(channels[:-1], channels[1:])):
+        for i, (c_in, c_out) in enumerate(zip(channels[:-1], channels[1:], strict=True)):
             padding = lengths[i + 1] - ((lengths[i] - 1) * stride + kernel)
             layers.append(nn.ConvTranspose1d(c_in, c_out, kernel, stride, output_padding=padding))
             if i < len(channels) - 2:
-                layers.append(nn.ELU())
+                layers.append(nn.ReLU())
         self.net = nn.Sequential(*layers)
 
     def forward(self, feature: torch.Tensor) -> torch.Tensor:
@@ -105,8 +115,14 @@ class TanhNormalActor(nn.Module):
     """
 
     def __init__(
-        self, feature_dim: int, action_dim: int, layers: int = 4, units: int = 400,
-        init_std: float = 5.0, min_std: float = 1e-4, mean_scale: float = 5.0,
+        self,
+        feature_dim: int,
+        action_dim: int,
+        layers: int = 4,
+        units: int = 400,
+        init_std: float = 5.0,
+        min_std: float = 1e-4,
+        mean_scale: float = 5.0,
     ) -> None:
         super().__init__()
         if init_std <= 0:

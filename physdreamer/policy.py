@@ -6,8 +6,9 @@ Keys: reads ``laser``, ``proprio``, ``is_init`` (TorchRL ``InitTracker``) and th
 TensorDict ``"recurrent"`` (``("env" | "dyn", "state" | "belief")``, ``"action"``, ``"proprio"``:
 the previous ones); writes ``action`` and ``("next", "recurrent")``, which TorchRL's
 ``step_mdp`` moves to the root for the next step. The ``TensorDictPrimer`` of :func:`make_primer`
-zeroes the recurrent keys at every reset (the env needs an ``InitTracker`` too); the policy also re-initialises them where
-``is_init`` is True, so a batch of envs with partial resets is handled too.
+zeroes the recurrent keys at every reset (the env needs an ``InitTracker`` too); the policy also
+re-initialises them where ``is_init`` is True, so a batch of envs with partial resets is handled
+too.
 """
 
 from __future__ import annotations
@@ -66,6 +67,10 @@ class FilterPolicy(TensorDictModuleBase):
 def make_primer(world_model: WorldModel) -> Transform:
     """``TensorDictPrimer`` of the recurrent keys (zeros at reset) for a TorchRL env; the env
     also needs an ``InitTracker`` (before or after it) for ``is_init``."""
-    specs = Composite({(RECURRENT, *key): Unbounded(shape=(size,)) for key, size in
-                       _recurrent_leaves(world_model).items()})
+    specs = Composite(
+        {
+            (RECURRENT, *key): Unbounded(shape=(size,))
+            for key, size in _recurrent_leaves(world_model).items()
+        }
+    )
     return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)

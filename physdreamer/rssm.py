@@ -51,13 +51,13 @@ def scan(
     """Run ``carry, out = step(carry, *xs_k)`` over ``k`` from ``initial``, to which the carry is
     reset where ``keep`` is False. ``sequences``: ``[B, K, ...]``; ``keep``: ``[B, K]`` bool;
     returns each output stacked ``[B, K, ...]``."""
-    steps = zip(*(s.unbind(1) for s in sequences))
+    steps = zip(*(s.unbind(1) for s in sequences), strict=True)
     outputs, carry = [], initial
-    for keep_k, xs in zip(keep.unsqueeze(-1).unbind(1), steps):
-        carry = tuple(torch.where(keep_k, c, c0) for c, c0 in zip(carry, initial))
+    for keep_k, xs in zip(keep.unsqueeze(-1).unbind(1), steps, strict=True):
+        carry = tuple(torch.where(keep_k, c, c0) for c, c0 in zip(carry, initial, strict=True))
         carry, out = step(carry, *xs)
         outputs.append(out)
-    return [torch.stack(seq, 1) for seq in zip(*outputs)]
+    return [torch.stack(seq, 1) for seq in zip(*outputs, strict=True)]
 
 
 def filter_sequence(
@@ -74,7 +74,7 @@ def filter_sequence(
 
     initial = model.initial(keep.shape[:1], device=embeds.device)
     outs = scan(step, initial, (_masked_inputs(inputs, keep), embeds), keep)
-    return dict(zip(SEQUENCE_KEYS, outs))
+    return dict(zip(SEQUENCE_KEYS, outs, strict=True))
 
 
 def _gru(cell: nn.GRUCell, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -93,15 +93,22 @@ class RSSM(nn.Module):
     """
 
     def __init__(
-        self, embed_dim: int, input_dim: int, stoch: int = 30, deter: int = 300,
-        hidden: int = 300, min_std: float = 0.1,
+        self,
+        embed_dim: int,
+        input_dim: int,
+        stoch: int = 30,
+        deter: int = 300,
+        hidden: int = 300,
+        min_std: float = 0.1,
     ) -> None:
         super().__init__()
         self.state_dim, self.belief_dim, self.min_std = stoch, deter, min_std
         self.state_to_hidden = nn.Linear(stoch, hidden)
         self.input_to_hidden = nn.Linear(input_dim, hidden, bias=False)
         self.cell = nn.GRUCell(hidden, deter)
-        self.prior_head = nn.Sequential(nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch))
+        self.prior_head = nn.Sequential(
+            nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch)
+        )
         self.belief_to_hidden = nn.Linear(deter, hidden)
         self.embed_to_hidden = nn.Linear(embed_dim, hidden, bias=False)
         self.posterior_head = nn.Linear(hidden, 2 * stoch)
@@ -123,14 +130,19 @@ class RSSM(nn.Module):
         return _gru(self.cell, F.elu(self.state_to_hidden(state) + projected_input), belief)
 
     def _posterior(self, belief, projected_embed):
-        return self._stats(self.posterior_head(F.elu(self.belief_to_hidden(belief) + projected_embed)))
+        return self._stats(
+            self.posterior_head(F.elu(self.belief_to_hidden(belief) + projected_embed))
+        )
 
     def prior_stats(self, belief: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``belief [*B, deter]`` -> prior ``(mean, std)`` ``[*B, stoch]``."""
         return self._stats(self.prior_head(belief))
 
     def prior_step(
-        self, state: torch.Tensor, belief: torch.Tensor, inp: torch.Tensor,
+        self,
+        state: torch.Tensor,
+        belief: torch.Tensor,
+        inp: torch.Tensor,
         noise: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(state, belief, inp [*B, I])`` -> ``(prior_mean, prior_std, next_state (sample),
@@ -149,11 +161,15 @@ class RSSM(nn.Module):
         return mean, std, mean + std * noise
 
     def observe(
-        self, embeds: torch.Tensor, inputs: torch.Tensor, keep: torch.Tensor,
+        self,
+        embeds: torch.Tensor,
+        inputs: torch.Tensor,
+        keep: torch.Tensor,
         noise: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Filter a sequence, same result as :func:`filter_sequence` on this model (given the
-        same posterior ``noise [B, K, stoch]``). Returns :data:`SEQUENCE_KEYS` -> ``[B, K, ...]``."""
+        same posterior ``noise [B, K, stoch]``); returns :data:`SEQUENCE_KEYS` ->
+        ``[B, K, ...]``."""
         batch, steps = keep.shape
         if noise is None:
             noise = torch.randn(batch, steps, self.state_dim, device=embeds.device)
@@ -171,4 +187,5 @@ class RSSM(nn.Module):
             step, carry, (projected_inputs, projected_embeds, noise), keep
         )
         prior_mean, prior_std = self.prior_stats(belief)
-        return dict(zip(SEQUENCE_KEYS, (prior_mean, prior_std, post_mean, post_std, state, belief)))
+        outs = (prior_mean, prior_std, post_mean, post_std, state, belief)
+        return dict(zip(SEQUENCE_KEYS, outs, strict=True))

@@ -36,7 +36,9 @@ REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
 X_HAT_TIMINGS = ("previous", "current")
 
 
-def reward_input_dim(reward_input: str, env_feature: int, dyn_feature: int, proprio_dim: int) -> int:
+def reward_input_dim(
+    reward_input: str, env_feature: int, dyn_feature: int, proprio_dim: int
+) -> int:
     """Input size of the reward head for ``reward_input`` (see :class:`WorldModel`)."""
     _check_choice("reward_input", reward_input, REWARD_INPUTS)
     extra = {"env": 0, "env_and_dyn": dyn_feature, "env_and_x": proprio_dim}[reward_input]
@@ -85,10 +87,19 @@ class WorldModel(nn.Module):
     """
 
     def __init__(
-        self, encoder: LaserEncoder, env_rssm: RSSM, laser_decoder: LaserDecoder,
-        reward_head: nn.Module, dynamics: DynamicsModel | None, *, action_dim: int,
-        proprio_dim: int = 3, env_input: str = "proprio", embed_proprio: bool = False,
-        reward_input: str = "env_and_dyn", x_hat_timing: str = "previous",
+        self,
+        encoder: LaserEncoder,
+        env_rssm: RSSM,
+        laser_decoder: LaserDecoder,
+        reward_head: nn.Module,
+        dynamics: DynamicsModel | None,
+        *,
+        action_dim: int,
+        proprio_dim: int = 3,
+        env_input: str = "proprio",
+        embed_proprio: bool = False,
+        reward_input: str = "env_and_dyn",
+        x_hat_timing: str = "previous",
     ) -> None:
         super().__init__()
         _check_choice("env_input", env_input, ENV_INPUTS)
@@ -163,10 +174,15 @@ class WorldModel(nn.Module):
         keep = reset_mask(batch)
         laser, proprio = observed_sequence(batch, "laser"), observed_sequence(batch, "proprio")
         prev_action = previous_sequence(batch, "action")
-        env_inputs = previous_sequence(batch, "proprio") if self.env_input == "proprio" else prev_action
+        env_inputs = (
+            previous_sequence(batch, "proprio") if self.env_input == "proprio" else prev_action
+        )
         out = TensorDict(
             env=self.env_rssm.observe(self._embed(laser, proprio), env_inputs, keep),
-            laser=laser, proprio=proprio, keep=keep, batch_size=keep.shape,
+            laser=laser,
+            proprio=proprio,
+            keep=keep,
+            batch_size=keep.shape,
         )
         if self.dynamics is not None:
             with torch.no_grad():
@@ -177,7 +193,9 @@ class WorldModel(nn.Module):
         """The online filter's state before an episode: initial latents and zero previous
         ``"action"``/``"proprio"``."""
         state, belief = self.env_rssm.initial(batch_shape, device)
-        out = TensorDict(env=dict(state=state, belief=belief), batch_size=batch_shape, device=device)
+        out = TensorDict(
+            env=dict(state=state, belief=belief), batch_size=batch_shape, device=device
+        )
         if self.dynamics is not None:
             state, belief = self.dynamics.initial(batch_shape, device)
             out["dyn"] = dict(state=state, belief=belief)
@@ -186,7 +204,10 @@ class WorldModel(nn.Module):
         return out
 
     def filter_step(
-        self, recurrent: TensorDictBase, laser: torch.Tensor, proprio: torch.Tensor,
+        self,
+        recurrent: TensorDictBase,
+        laser: torch.Tensor,
+        proprio: torch.Tensor,
         is_init: torch.Tensor,
     ) -> TensorDict:
         """One online filter step (step ``k`` of :meth:`observe`). ``recurrent`` (layout of
@@ -197,14 +218,16 @@ class WorldModel(nn.Module):
         initial = self.initial_recurrent(batch_shape, recurrent.device)
         recurrent = initial.where(is_init.reshape(batch_shape), recurrent)
         _, _, _, belief = self.env_rssm.prior_step(
-            recurrent.get(("env", "state")), recurrent.get(("env", "belief")),
+            recurrent.get(("env", "state")),
+            recurrent.get(("env", "belief")),
             recurrent.get(self.env_input),
         )
         _, _, state = self.env_rssm.posterior_step(belief, self._embed(laser, proprio))
         out = TensorDict(env=dict(state=state, belief=belief), batch_size=batch_shape)
         if self.dynamics is not None:
             _, _, _, dyn_belief = self.dynamics.prior_step(
-                recurrent.get(("dyn", "state")), recurrent.get(("dyn", "belief")),
+                recurrent.get(("dyn", "state")),
+                recurrent.get(("dyn", "belief")),
                 recurrent.get("action"),
             )
             _, _, dyn_state = self.dynamics.posterior_step(dyn_belief, proprio)
@@ -213,7 +236,10 @@ class WorldModel(nn.Module):
 
     # ---- imagination ----------------------------------------------------------------------
     def imagine_step(
-        self, latent: tuple[torch.Tensor, ...], x_hat: torch.Tensor | None, action: torch.Tensor,
+        self,
+        latent: tuple[torch.Tensor, ...],
+        x_hat: torch.Tensor | None,
+        action: torch.Tensor,
         env_noise: torch.Tensor,
     ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor | None]:
         """One imagined step: the dynamics prior with ``action [N, A]`` is the physics engine,
@@ -229,7 +255,9 @@ class WorldModel(nn.Module):
         dyn_mean, _, dyn_state, dyn_belief = self.dynamics.prior_step(*latent[2:], action)
         next_x_hat = self.dynamics.decode(dyn_mean, dyn_belief)
         env_in = x_hat if self.x_hat_timing == "previous" else next_x_hat
-        _, _, env_state, env_belief = self.env_rssm.prior_step(env_state, env_belief, env_in, env_noise)
+        _, _, env_state, env_belief = self.env_rssm.prior_step(
+            env_state, env_belief, env_in, env_noise
+        )
         return (env_state, env_belief, dyn_state, dyn_belief), next_x_hat
 
 

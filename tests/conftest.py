@@ -18,8 +18,17 @@ SLOTS = ("learned", "frozen", "analytic")
 AGENTS = ("physdreamer", "dreamer", "dreamer_proprio")
 #: small sizes: every agent test runs in seconds
 SMALL = dict(
-    env_stoch=6, env_deter=24, env_hidden=24, cnn_depth=4, reward_layers=1, reward_units=24,
-    value_layers=1, value_units=24, actor_layers=2, actor_units=24, horizon=5,
+    env_stoch=6,
+    env_deter=24,
+    env_hidden=24,
+    cnn_depth=4,
+    reward_layers=1,
+    reward_units=24,
+    value_layers=1,
+    value_units=24,
+    actor_layers=2,
+    actor_units=24,
+    horizon=5,
 )
 SMALL_DYNAMICS = dict(stoch=4, deter=16, hidden=16, decoder_units=24)
 

@@ -36,7 +36,11 @@ def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, 
     assert latents.batch_size == (2, 7)
     groups = {"env"} | ({"dyn"} if kind == "physdreamer" else set())
     assert groups <= set(latents.keys())
-    assert latents["env", "state"].shape == (2, 7, 6) and latents["env", "belief"].shape == (2, 7, 24)
+    assert latents["env", "state"].shape == (2, 7, 6) and latents["env", "belief"].shape == (
+        2,
+        7,
+        24,
+    )
     if kind == "physdreamer":
         dyn = agent.dynamics
         assert latents["dyn", "state"].shape == (2, 7, dyn.state_dim)
@@ -47,8 +51,16 @@ def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, 
     assert set(value_loss(trajectory).keys()) == {"loss_value"}
 
     metrics = Learner(agent, dynamics_train_every=1, dynamics_train_steps=1).update(batch)
-    expected = {"loss_model_kl", "loss_model_reco", "loss_model_reward", "loss_actor",
-                "loss_value", "grad_norm_model", "grad_norm_actor", "grad_norm_value"}
+    expected = {
+        "loss_model_kl",
+        "loss_model_reco",
+        "loss_model_reward",
+        "loss_actor",
+        "loss_value",
+        "grad_norm_model",
+        "grad_norm_actor",
+        "grad_norm_value",
+    }
     if slot == "learned":
         expected |= {"loss_dyn_kl", "loss_dyn_reco"}
     assert set(metrics) == expected and all(isinstance(v, float) for v in metrics.values())
@@ -73,8 +85,10 @@ def test_policy_resets_its_recurrent_state_at_every_episode_start(tmp_path):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "learned", tmp_path=tmp_path)
     collector = Collector(
-        lambda: make_env(agent, "heron", max_episode_steps=7), agent.policy(explore=True),
-        frames_per_batch=16, total_frames=16,
+        lambda: make_env(agent, "heron", max_episode_steps=7),
+        agent.policy(explore=True),
+        frames_per_batch=16,
+        total_frames=16,
     )
     data = next(iter(collector))
     collector.shutdown()

@@ -19,8 +19,9 @@ def starts(agent, batch):
 
 
 def actor_grad_norm(output: torch.Tensor, actor: torch.nn.Module) -> float:
-    grads = torch.autograd.grad(output.sum(), list(actor.parameters()), retain_graph=True,
-                                allow_unused=True)
+    grads = torch.autograd.grad(
+        output.sum(), list(actor.parameters()), retain_graph=True, allow_unused=True
+    )
     return sum(float(g.abs().sum()) for g in grads if g is not None)
 
 
@@ -40,7 +41,9 @@ def test_lambda_return_matches_hand_computed_values():
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
-@pytest.mark.parametrize("kind, slot", [("physdreamer", s) for s in SLOTS] + [(a, None) for a in AGENTS[1:]])
+@pytest.mark.parametrize(
+    "kind, slot", [("physdreamer", s) for s in SLOTS] + [(a, None) for a in AGENTS[1:]]
+)
 def test_imagined_trajectory_keys_and_shapes(kind, slot, robot, sim_batch, tmp_path):
     agent = make_agent(kind, slot, robot, tmp_path)
     start = starts(agent, sim_batch(robot, batch=2, length=6))

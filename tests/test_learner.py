@@ -34,15 +34,18 @@ def test_frozen_slot_is_bit_identical_and_passes_gradients_to_the_actor(sim_batc
     assert not changed(agent.dynamics, dynamics) and changed(agent.actor, actor)
     assert all(p.grad is None for p in agent.dynamics.parameters())
     assert metrics["grad_norm_actor"] > 0
-    # the actor loss alone: gradients reach the actor and nothing of the world model or value
+    # the actor step: gradients reach the actor and nothing of the world model or the value
     agent.zero_grad(set_to_none=True)
     _, latents = learner.world_model_loss(batch)
-    losses, _ = learner.actor_loss(latents)
-    losses["loss_actor"].backward()
+    learner.update_actor(latents)
     assert all(p.grad is not None for p in agent.actor.parameters())
     assert sum(float(p.grad.abs().sum()) for p in agent.actor.parameters()) > 0
-    held_out = list(agent.world_model.parameters()) + list(agent.value.parameters())
-    assert all(p.grad is None for p in held_out)
+    others = list(agent.world_model.parameters()) + list(agent.value.parameters())
+    assert all(p.grad is None for p in others)
+    # ActorLoss alone holds the world model out of its graph (and restores the flags)
+    losses, _ = learner.actor_loss(latents)
+    losses["loss_actor"].backward()
+    assert all(p.grad is None for p in agent.world_model.parameters())
     assert all(p.requires_grad for p in agent.world_model.env_model_parameters())
 
 
@@ -79,7 +82,7 @@ def test_transfer_mode_keeps_the_environment_model(train_reward, sim_batch, tmp_
     reward, actor, value = snapshot(model.reward_head), snapshot(agent.actor), snapshot(agent.value)
     for _ in range(3):
         learner.update(sim_batch(length=10))
-    assert not any(changed(m, b) for m, b in zip(env_parts, before))
+    assert not any(changed(m, b) for m, b in zip(env_parts, before, strict=True))
     assert changed(model.reward_head, reward) == train_reward
     assert changed(agent.actor, actor) and changed(agent.value, value)
 
@@ -95,13 +98,18 @@ def test_checkpoint_round_trip_reproduces_the_next_update(sim_batch, tmp_path):
     for _ in range(2):
         learner.update(batch)
     path = tmp_path / "checkpoint.pt"
-    save_checkpoint(path, modules={"agent": agent}, optimizers={"learner": learner},
-                    counters={}, meta={})
+    save_checkpoint(
+        path, modules={"agent": agent}, optimizers={"learner": learner}, counters={}, meta={}
+    )
     expected = learner.update(batch)  # the 3rd update also runs the dynamics schedule
 
     fresh_agent, fresh_learner = build(1)
-    load_checkpoint(path, modules={"agent": fresh_agent}, optimizers={"learner": fresh_learner},
-                    expected_meta={})
+    load_checkpoint(
+        path,
+        modules={"agent": fresh_agent},
+        optimizers={"learner": fresh_learner},
+        expected_meta={},
+    )
     assert (fresh_learner.num_updates, fresh_learner.num_dynamics_updates) == (2, 0)
     assert fresh_learner.update(batch) == expected
     assert fresh_learner.num_dynamics_updates == 2

@@ -15,7 +15,13 @@ from physdreamer.rssm import RSSM, filter_sequence
 
 def test_laser_encoder_and_decoder_have_the_paper_shapes():
     encoder = LaserEncoder(256, depth=32)
-    assert [m.out_channels for m in encoder.net if hasattr(m, "out_channels")] == [32, 64, 96, 128, 256]
+    assert [m.out_channels for m in encoder.net if hasattr(m, "out_channels")] == [
+        32,
+        64,
+        96,
+        128,
+        256,
+    ]
     laser = torch.rand(2, 3, 256) * 19.7 + 0.3
     embed = encoder(laser)
     assert embed.shape == (2, 3, 1024) and encoder.out_dim == 1024
@@ -29,7 +35,9 @@ def test_actor_init_std_and_bounds():
     torch.nn.init.zeros_(actor.net[-1].weight)
     torch.nn.init.zeros_(actor.net[-1].bias)
     mean, std = actor(torch.randn(7, 10))
-    assert torch.allclose(mean, torch.zeros(7, 2)) and torch.allclose(std, torch.full((7, 2), 5.0 + 1e-4))
+    assert torch.allclose(mean, torch.zeros(7, 2)) and torch.allclose(
+        std, torch.full((7, 2), 5.0 + 1e-4)
+    )
     sample = actor.sample(torch.randn(1000, 10))
     assert sample.abs().max() <= 1.0 and actor.mode(torch.randn(3, 10)).abs().max() < 1.0
 
@@ -80,7 +88,9 @@ def test_an_episode_start_inside_a_slice_restarts_the_filter(kind, sim_batch, tm
     assert latents.shape == (4, 13) and not latents["keep"][:, 6].any()
     # the posterior mean at a reset depends only on the initial latent and o_k (and x_k)
     for group in ("env", "dyn") if kind == "physdreamer" else ("env",):
-        torch.testing.assert_close(latents[group, "post_mean"][:, 6], fresh[group, "post_mean"][:, 0])
+        torch.testing.assert_close(
+            latents[group, "post_mean"][:, 6], fresh[group, "post_mean"][:, 0]
+        )
         torch.testing.assert_close(latents[group, "belief"][:, 6], fresh[group, "belief"][:, 0])
     # without the reset, t = 6 carries the past
     batch["is_init"][:, 6] = False

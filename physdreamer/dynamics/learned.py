@@ -21,13 +21,25 @@ class LearnedDynamics(DynamicsModel):
     ``state_dim = stoch``, ``belief_dim = deter``."""
 
     def __init__(
-        self, proprio_dim: int = 3, action_dim: int = 2, stoch: int = 5, deter: int = 50,
-        hidden: int = 50, decoder_layers: int = 1, decoder_units: int = 60, min_std: float = 0.1,
+        self,
+        proprio_dim: int = 3,
+        action_dim: int = 2,
+        stoch: int = 5,
+        deter: int = 50,
+        hidden: int = 50,
+        decoder_layers: int = 1,
+        decoder_units: int = 60,
+        min_std: float = 0.1,
     ) -> None:
         super().__init__()
         self.config = dict(
-            proprio_dim=proprio_dim, action_dim=action_dim, stoch=stoch, deter=deter,
-            hidden=hidden, decoder_layers=decoder_layers, decoder_units=decoder_units,
+            proprio_dim=proprio_dim,
+            action_dim=action_dim,
+            stoch=stoch,
+            deter=deter,
+            hidden=hidden,
+            decoder_layers=decoder_layers,
+            decoder_units=decoder_units,
             min_std=min_std,
         )
         self.rssm = RSSM(proprio_dim, action_dim, stoch, deter, hidden, min_std)
@@ -65,7 +77,9 @@ def save_dynamics(dynamics: LearnedDynamics, path: str | os.PathLike, robot: str
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
-        "kind": CHECKPOINT_KIND, "robot": robot, "config": dict(dynamics.config),
+        "kind": CHECKPOINT_KIND,
+        "robot": robot,
+        "config": dict(dynamics.config),
         "state_dict": dynamics.state_dict(),
     }
     tmp = path.with_name(path.name + ".tmp")
@@ -73,7 +87,9 @@ def save_dynamics(dynamics: LearnedDynamics, path: str | os.PathLike, robot: str
     os.replace(tmp, path)
 
 
-def load_frozen_dynamics(checkpoint: str | os.PathLike, robot: str | None = None) -> LearnedDynamics:
+def load_frozen_dynamics(
+    checkpoint: str | os.PathLike, robot: str | None = None
+) -> LearnedDynamics:
     """The frozen slot: a :class:`LearnedDynamics` from ``checkpoint`` (written by
     :func:`save_dynamics`), frozen. ``robot``, if given, must match the checkpoint's.
 
@@ -96,5 +112,7 @@ def load_frozen_dynamics(checkpoint: str | os.PathLike, robot: str | None = None
         dynamics = LearnedDynamics(**payload["config"])
         dynamics.load_state_dict(payload["state_dict"])
     except (KeyError, TypeError, RuntimeError) as error:
-        raise ValueError(f"dynamics checkpoint {path} does not match LearnedDynamics: {error}") from error
+        raise ValueError(
+            f"dynamics checkpoint {path} does not match LearnedDynamics: {error}"
+        ) from error
     return dynamics.freeze()

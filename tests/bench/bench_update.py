@@ -1,0 +1,142 @@
+"""Benchmark (prints, does not assert): median wall time of one full update (world model
+[+ scheduled dynamics] + actor + value: forward, backward, clip, step) at batch 16 x 50, paper
+sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, and the reference
+Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one run.
+
+    python tests/bench/bench_update.py [--threads 2] [--runs 10] [--warmup 3]
+
+Per phase: ``world_model`` (+ the learned slot's scheduled updates, ``dynamics``), ``actor``
+(imagination and its backward), ``value``. The learned slot trains on its schedule (every 10th
+update runs 50 dynamics steps): the median is the typical update, ``mean`` amortises them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _reference_dreamer import reference_update_fn  # noqa: E402
+
+from physdreamer.agent import DreamerAgent, PhysDreamerAgent  # noqa: E402
+from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics  # noqa: E402
+from physdreamer.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
+from physdreamer.learner import Learner  # noqa: E402
+
+
+def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int = 0) -> TensorDict:
+    """A replay slice ``[B, T]`` in our convention: ranges in [0.3, 20] m, x ~ N(0, 0.5^2)."""
+    gen = torch.Generator().manual_seed(seed)
+    shape = (batch_size, seq_len)
+
+    def laser():
+        return 0.3 + 19.7 * torch.rand(*shape, n_beams, generator=gen)
+
+    return TensorDict(
+        {
+            "laser": laser(),
+            "proprio": 0.5 * torch.randn(*shape, 3, generator=gen),
+            "action": 2 * torch.rand(*shape, 2, generator=gen) - 1,
+            "is_init": torch.zeros(*shape, 1, dtype=torch.bool),
+            ("next", "laser"): laser(),
+            ("next", "proprio"): 0.5 * torch.randn(*shape, 3, generator=gen),
+            ("next", "reward"): torch.randn(*shape, 1, generator=gen),
+        },
+        batch_size=shape,
+    )
+
+
+def make_agent(name: str, horizon: int, folder: Path) -> torch.nn.Module:
+    if name == "dreamer":
+        return DreamerAgent(horizon=horizon)
+    slot = name.split("(")[1].rstrip(")")
+    if slot == "analytic":
+        dynamics = AnalyticHeronDynamics()
+    else:
+        dynamics = LearnedDynamics()
+        if slot == "frozen":
+            save_dynamics(dynamics, folder / "dynamics.pt", "heron")
+            dynamics = load_frozen_dynamics(folder / "dynamics.pt")
+    return PhysDreamerAgent(dynamics, horizon=horizon)
+
+
+def our_update_fn(
+    name: str, folder: Path, batch_size: int, seq_len: int, horizon: int
+) -> Callable[[], dict[str, float]]:
+    """One full update per call, the phases of ``Learner.update`` timed one by one."""
+    learner = Learner(make_agent(name, horizon, folder))
+    batch = synthetic_batch(batch_size, seq_len)
+
+    def update() -> dict[str, float]:
+        times = {}
+        start = time.perf_counter()
+        _, latents = learner.update_world_model(batch)
+        times["world_model"] = time.perf_counter() - start
+        start = time.perf_counter()
+        if learner.dynamics_due():
+            learner.update_dynamics(lambda: batch)
+        times["dynamics"] = time.perf_counter() - start
+        start = time.perf_counter()
+        _, trajectory = learner.update_actor(latents)
+        times["actor"] = time.perf_counter() - start
+        start = time.perf_counter()
+        learner.update_value(trajectory)
+        times["value"] = time.perf_counter() - start
+        return times
+
+    return update
+
+
+def measure(update: Callable[[], dict[str, float]], runs: int, warmup: int) -> dict[str, float]:
+    for _ in range(warmup):
+        update()
+    results = [update() for _ in range(runs)]
+    totals = [sum(r.values()) for r in results]
+    out = {k: statistics.median(r[k] for r in results) for k in results[0]}
+    return out | {"total": statistics.median(totals), "mean": statistics.fmean(totals)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--seq", type=int, default=50)
+    parser.add_argument("--horizon", type=int, default=15)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    sizes = dict(batch_size=args.batch, seq_len=args.seq, horizon=args.horizon)
+    names = ["physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer"]
+    results = {"reference (TorchRL)": measure(reference_update_fn(**sizes), args.runs, args.warmup)}
+    with tempfile.TemporaryDirectory() as folder:
+        for name in names:
+            update = our_update_fn(name, Path(folder), **sizes)
+            results[name] = measure(update, args.runs, args.warmup)
+    reference = results["reference (TorchRL)"]["total"]
+    print(
+        f"full update, batch {args.batch}x{args.seq}, env RSSM stoch 30 / deter 300 / hidden 300, "
+        f"H {args.horizon}, {args.threads} threads, median of {args.runs} after {args.warmup} "
+        f"warm-up (s)"
+    )
+    phases = ["world_model", "dynamics", "actor", "value"]
+    print(
+        f"{'agent':24s}{'total':>8s}{'ratio':>8s}{'mean':>8s}"
+        + "".join(f"{p:>13s}" for p in phases)
+    )
+    for name, t in results.items():
+        row = "".join(f"{t.get(p, float('nan')):13.3f}" for p in phases)
+        print(f"{name:24s}{t['total']:8.3f}{t['total'] / reference:8.2f}{t['mean']:8.3f}{row}")
+
+
+if __name__ == "__main__":
+    main()
