@@ -18,6 +18,8 @@ from hydra.core.config_store import ConfigStore
 from hydra.utils import get_method
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+EPISODE_STEPS = 500  # max_episode_steps of the registered simulator ids
+
 
 class Mode(str, Enum):
     train = "train"
@@ -216,6 +218,11 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
     if cfg.mode == Mode.transfer and cfg.transfer.name == "none":
         raise ValueError("mode=transfer needs a transfer pairing, e.g. transfer=heron_to_husky")
+    if cfg.train.env_steps % EPISODE_STEPS or cfg.pretrain.env_steps % EPISODE_STEPS:
+        raise ValueError(
+            f"train.env_steps ({cfg.train.env_steps}) and pretrain.env_steps "
+            f"({cfg.pretrain.env_steps}) must be whole episodes: multiples of {EPISODE_STEPS}"
+        )
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (

@@ -12,14 +12,13 @@ from torchrl.collectors import Collector
 
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.config import EPISODE_STEPS
 from physdreamer.data import make_replay, reopen_replay, sample_slices, save_replay
 from physdreamer.environment import make_env
 from physdreamer.evaluate import evaluate
 from physdreamer.logging import MetricsLogger
 from physdreamer.plots import learning_curves, proprio_prediction
 from physdreamer.runtime import GracefulStop, progress, seed_everything
-
-EPISODE_STEPS = 500  # the registered envs' max_episode_steps
 
 
 class Run:

@@ -61,7 +61,7 @@ def test_smoke_training_writes_the_run_folder(smoke_run: Path):
     assert any(n.startswith("train/loss") for n in names)
     assert list((smoke_run / "eval").glob("step_*.npz"))
     counters = torch.load(smoke_run / "checkpoint.pt", weights_only=True)["counters"]
-    assert counters["env_steps"] == 400
+    assert counters["env_steps"] == 1000
 
 
 def test_eval_mode_on_a_run_folder(smoke_run: Path):
@@ -94,7 +94,7 @@ def test_multirun_two_jobs(tmp_path: Path, launcher: str):
             f"hydra/launcher={launcher}",
             "experiment=smoke",
             "seed=0,1",
-            "train.env_steps=200",
+            "train.env_steps=500",
             "train.plots=false",
             f"hydra.sweep.dir={tmp_path}",
             timeout=400,

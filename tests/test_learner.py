@@ -136,7 +136,7 @@ def pretrained_errors(robot: str, env_steps: int, updates: int, lr: float) -> tu
 
 
 def test_pretrained_dynamics_beats_constant_velocity_fast():
-    model, constant = pretrained_errors("heron", env_steps=3000, updates=800, lr=1e-3)
+    model, constant = pretrained_errors("heron", env_steps=3000, updates=800, lr=3e-4)
     assert model <= 0.5 * constant, (model, constant)
 
 

@@ -6,6 +6,9 @@ agent:
     env_deter: 16
     env_hidden: 16
     cnn_depth: 4
+    reward_units: 32
+    value_units: 32
+    actor_units: 32
     horizon: 5
 robot:
   n_beams: 64
@@ -13,7 +16,7 @@ dynamics:
   train_every: 2
   train_steps: 2
 train:
-  env_steps: 400
+  env_steps: 1000
   prefill_episodes: 1
   updates_per_episode: 4
   batch_size: 4
@@ -25,7 +28,7 @@ eval:
   max_steps: 100
   warmup: 10
 pretrain:
-  env_steps: 300
+  env_steps: 500
   updates: 5
   batch_size: 4
   seq_len: 10
