@@ -13,7 +13,8 @@ from tqdm.auto import tqdm
 
 
 class GracefulStop:
-    """Context manager turning SIGTERM/SIGINT into a flag, so the loop can checkpoint and exit.
+    """SIGTERM/SIGINT turned into a flag (``requested``), so a loop can checkpoint and exit;
+    ``install()``/``restore()`` or a context manager.
 
     A second signal while stopping restores the default behaviour (a hard interrupt)."""
 
@@ -32,14 +33,20 @@ class GracefulStop:
             flush=True,
         )
 
-    def __enter__(self) -> GracefulStop:
+    def install(self) -> GracefulStop:
         for sig in (signal.SIGTERM, signal.SIGINT):
             self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
-    def __exit__(self, *exc) -> None:
+    def restore(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+
+    def __enter__(self) -> GracefulStop:
+        return self.install()
+
+    def __exit__(self, *exc) -> None:
+        self.restore()
 
 
 def progress(total: int, desc: str, enabled: bool | None, initial: int = 0) -> tqdm:

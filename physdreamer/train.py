@@ -77,6 +77,30 @@ def final_plots(cfg: DictConfig, agent, replay, run: Run) -> None:
         )
 
 
+def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
+    """TorchRL collector of one episode per batch (per env), random until the prefill is done."""
+    env_fn = partial(
+        make_env,
+        cfg.robot,
+        cfg.perturbation,
+        seed=cfg.seed + counters["episodes"],
+        num_envs=cfg.collector.num_envs,
+        transforms=(agent.primer(),),
+    )
+    backend = cfg.collector.backend.value
+    return Collector(
+        env_fn,
+        agent.policy(explore=True),
+        frames_per_batch=EPISODE_STEPS * cfg.collector.num_envs,
+        total_frames=cfg.train.env_steps - counters["env_steps"],
+        init_random_frames=max(
+            cfg.train.prefill_episodes * EPISODE_STEPS - counters["env_steps"], 0
+        ),
+        backend=backend,
+        **({"num_collectors": cfg.collector.num_collectors} if backend != "direct" else {}),
+    )
+
+
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     """Train ``cfg.agent`` online on ``cfg.robot`` under ``cfg.perturbation``; returns the last
     evaluation. Continues from ``run_dir/checkpoint.pt`` when there is one."""
@@ -115,71 +139,56 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
             meta=meta,
         )
 
+    stop = GracefulStop().install()  # SIGTERM/SIGINT from here on: checkpoint, then exit
     if counters["env_steps"] == 0:
         logger.log(run_evaluation(cfg, agent, run, "step_000000", cfg.seed + 10_000), 0, 0)
 
     prefill = t.prefill_episodes * EPISODE_STEPS
-    remaining = t.env_steps - counters["env_steps"]
-    env_fn = partial(
-        make_env,
-        cfg.robot,
-        cfg.perturbation,
-        seed=cfg.seed + counters["episodes"],
-        num_envs=cfg.collector.num_envs,
-        transforms=(agent.primer(),),
-    )
-    collector = Collector(
-        env_fn,
-        agent.policy(explore=True),
-        frames_per_batch=EPISODE_STEPS * cfg.collector.num_envs,
-        total_frames=max(remaining, 0),
-        init_random_frames=max(prefill - counters["env_steps"], 0),
-        backend=cfg.collector.backend.value,
-        **(
-            {"num_collectors": cfg.collector.num_collectors}
-            if cfg.collector.backend.value != "direct"
-            else {}
-        ),
-    )
+    collector = make_collector(cfg, agent, counters) if counters["env_steps"] < t.env_steps else ()
     bar = progress(t.env_steps, "train", cfg.progress, initial=counters["env_steps"])
     last_eval: dict[str, float] = {}
-    with GracefulStop() as stop:
-        for batch in collector:
-            replay.extend(batch.reshape(-1).cpu())
-            counters["env_steps"] += batch.numel()
-            counters["episodes"] += int(batch["next", "done"].sum())
-            bar.update(batch.numel())
-            if counters["env_steps"] >= prefill:
-                n_updates = round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)
-                for _ in range(n_updates):
-                    metrics = learner.update(
-                        sample_slices(replay).to(device),
-                        dynamics_batches=lambda: sample_slices(replay).to(device),
-                    )
-                    if learner.num_updates % t.checkpoint_every_updates == 0:
-                        logger.log(
-                            {f"train/{k}": v for k, v in metrics.items()},
-                            counters["env_steps"],
-                            learner.num_updates,
-                        )
-                        checkpoint()
-                    if stop.requested:
-                        break
-                collector.update_policy_weights_()
-            if counters["episodes"] % t.eval_every_episodes == 0 or stop.requested:
-                last_eval = run_evaluation(
-                    cfg, agent, run, f"step_{counters['env_steps']:06d}", cfg.seed + 10_000
+    for batch in collector:
+        replay.extend(batch.reshape(-1).cpu())
+        counters["env_steps"] += batch.numel()
+        counters["episodes"] += int(batch["next", "done"].sum())
+        bar.update(batch.numel())
+        if counters["env_steps"] >= prefill:
+            for _ in range(round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)):
+                metrics = learner.update(
+                    sample_slices(replay).to(device),
+                    dynamics_batches=lambda: sample_slices(replay).to(device),
                 )
-                logger.log(last_eval, counters["env_steps"], learner.num_updates)
-            bar.set_postfix(
-                updates=learner.num_updates,
-                r_dist=last_eval.get("eval/reward_distance_mean", float("nan")),
-                r_vel=last_eval.get("eval/reward_velocity_mean", float("nan")),
+                if learner.num_updates % t.checkpoint_every_updates == 0:
+                    train_metrics = {f"train/{k}": v for k, v in metrics.items()}
+                    logger.log(train_metrics, counters["env_steps"], learner.num_updates)
+                    checkpoint()
+                if stop.requested:
+                    break
+            collector.update_policy_weights_()
+        if stop.requested:
+            break
+        if (
+            counters["episodes"] % t.eval_every_episodes == 0
+            or counters["env_steps"] >= t.env_steps
+        ):
+            tag = f"step_{counters['env_steps']:06d}"
+            last_eval = run_evaluation(cfg, agent, run, tag, cfg.seed + 10_000)
+            logger.log(last_eval, counters["env_steps"], learner.num_updates)
+            bar.write(
+                f"[physdreamer] {counters['env_steps']} env steps, {learner.num_updates} updates: "
+                f"eval r_distance {last_eval['eval/reward_distance_mean']:.3f}, "
+                f"r_velocity {last_eval['eval/reward_velocity_mean']:.3f}"
             )
-            checkpoint()
-            if stop.requested:
-                break
-    collector.shutdown()
+        bar.set_postfix(
+            updates=learner.num_updates,
+            r_dist=last_eval.get("eval/reward_distance_mean", float("nan")),
+            r_vel=last_eval.get("eval/reward_velocity_mean", float("nan")),
+        )
+        checkpoint()
+    checkpoint()
+    stop.restore()
+    if isinstance(collector, Collector):
+        collector.shutdown()
     bar.close()
     logger.close()
     if t.plots:

@@ -56,7 +56,8 @@ def check_finite(batch: TensorDictBase, keys: list[NestedKey]) -> None:
 def reset_mask(batch: TensorDictBase) -> torch.Tensor:
     """``keep [B, T + 1]`` bool: False at ``k = 0`` and where ``is_init[k]`` (see module doc)."""
     batch_size, steps = batch.batch_size
-    keep = torch.ones(batch_size, steps + 1, dtype=torch.bool, device=batch.device)
+    device = batch.get("proprio").device
+    keep = torch.ones(batch_size, steps + 1, dtype=torch.bool, device=device)
     keep[:, 0] = False
     is_init = batch.get("is_init", None)
     if is_init is not None:

@@ -88,3 +88,17 @@ def test_baseline_actions_drive_the_env_transition_directly(sim_batch):
     agent = make_agent("dreamer", init_std=0.5)
     trajectory = imagine(starts(agent, sim_batch(length=8)), agent.actor, agent.world_model, 3)
     assert actor_grad_norm(trajectory["feature"][:, 0], agent.actor) > 0.0
+
+
+def test_imagination_starts_are_all_posteriors_or_a_subsample(sim_batch):
+    agent = make_agent("dreamer", imagine_subsample=5)
+    latents = agent.world_model.observe(sim_batch(batch=3, length=6)).detach()
+    _, actor_loss, _ = agent.losses()
+    start = actor_loss.starts(latents)
+    assert start.batch_size == (5,)
+    everything = latents[:, 1:].reshape(-1)["env", "belief"]
+    assert all((everything == s).all(-1).any() for s in start["env", "belief"])
+    actor_loss.imagine_subsample = None
+    torch.testing.assert_close(actor_loss.starts(latents)["env", "belief"], everything)
+    losses, trajectory = actor_loss(latents)
+    assert trajectory.batch_size == (18, 4) and losses["loss_actor"].requires_grad

@@ -122,13 +122,16 @@ def open_loop_errors(dynamics: LearnedDynamics, batch) -> tuple[float, float]:
     return (predicted - truth).abs().mean().item(), (constant - truth).abs().mean().item()
 
 
-def pretrained_errors(robot: str, env_steps: int, updates: int, lr: float) -> tuple[float, float]:
+def pretrained_errors(
+    robot: str, env_steps: int, updates: int, lr: float, batch: int
+) -> tuple[float, float]:
+    """Pretrain a paper-sized learned dynamics on random-action data, test on other episodes."""
     torch.manual_seed(0)
     train, test = collect(robot, env_steps, seed=0), slices(collect(robot, 1500, seed=99), 64, 50)
     draws = iter(range(updates))
     dynamics = LearnedDynamics()
     history = pretrain_dynamics(
-        dynamics, lambda: slices(train, 16, 50, seed=next(draws)), updates, lr=lr, progress=False
+        dynamics, lambda: slices(train, batch, 50, seed=next(draws)), updates, lr=lr, progress=False
     )
     assert len(history) == updates and set(history[0]) == {"loss_dyn_kl", "loss_dyn_reco"}
     with torch.no_grad():
@@ -136,12 +139,12 @@ def pretrained_errors(robot: str, env_steps: int, updates: int, lr: float) -> tu
 
 
 def test_pretrained_dynamics_beats_constant_velocity_fast():
-    model, constant = pretrained_errors("heron", env_steps=3000, updates=800, lr=3e-4)
+    model, constant = pretrained_errors("heron", env_steps=3000, updates=320, lr=5e-4, batch=64)
     assert model <= 0.5 * constant, (model, constant)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["heron", "husky"])
 def test_pretrained_dynamics_beats_constant_velocity(robot):
-    model, constant = pretrained_errors(robot, env_steps=20_000, updates=3000, lr=1e-3)
+    model, constant = pretrained_errors(robot, env_steps=20_000, updates=3000, lr=2e-4, batch=16)
     assert model <= 0.5 * constant, (model, constant)
