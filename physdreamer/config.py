@@ -243,3 +243,11 @@ def run_folder_config(run_dir: str | Path) -> DictConfig:
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir} is not a physdreamer run folder: {path} does not exist")
     return OmegaConf.load(path)
+
+
+def with_groups(cfg: DictConfig, **groups: DictConfig) -> DictConfig:
+    """A copy of ``cfg`` whose named nodes are replaced whole (not merged) by ``groups``."""
+    out = cfg.copy()
+    for name, node in groups.items():
+        OmegaConf.update(out, name, node, merge=False, force_add=True)
+    return out

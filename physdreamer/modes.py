@@ -6,11 +6,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from physdreamer.build import build_agent, checkpoint_meta
 from physdreamer.checkpoint import load_checkpoint
-from physdreamer.config import run_folder_config
+from physdreamer.config import run_folder_config, with_groups
 from physdreamer.plots import reward_boxplot, trajectories
 from physdreamer.pretrain import pretrain
 from physdreamer.train import Run, run_evaluation, train
@@ -26,7 +26,7 @@ def evaluate_run(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     run_cfg = run_folder_config(run.root)
     if not run.checkpoint.exists():
         raise FileNotFoundError(f"{run.root} has no checkpoint.pt: nothing to evaluate")
-    run_cfg = OmegaConf.merge(run_cfg, {"perturbation": cfg.perturbation, "eval": cfg.eval})
+    run_cfg = with_groups(run_cfg, perturbation=cfg.perturbation, eval=cfg.eval)
     agent = build_agent(run_cfg)
     load_checkpoint(
         run.checkpoint,

@@ -7,12 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch import nn
 
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
-from physdreamer.config import run_folder_config
+from physdreamer.config import run_folder_config, with_groups
 from physdreamer.data import reopen_replay, sample_slices
 from physdreamer.logging import MetricsLogger
 from physdreamer.plots import learning_curves, reward_boxplot, trajectories
@@ -59,7 +59,18 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     seed_everything(cfg.seed)
     source_cfg, source_agent, source = load_source(cfg)
     # robot A's agent: B's architecture (same env-model sizes), A's dynamics slot
-    target_cfg = OmegaConf.merge(source_cfg, {"robot": cfg.robot, "dynamics": cfg.dynamics})
+    if cfg.robot.n_beams != source_cfg.robot.n_beams:
+        raise ValueError(
+            f"robot.n_beams={cfg.robot.n_beams} but the source run's laser has "
+            f"{source_cfg.robot.n_beams} beams: the robots must share the sensor"
+        )
+    target_cfg = with_groups(
+        source_cfg,
+        robot=cfg.robot,
+        dynamics=cfg.dynamics,
+        perturbation=cfg.perturbation,
+        eval=cfg.eval,
+    )
     agent = build_agent(target_cfg).to(resolve_device(cfg.device))
     keep_reward = target_cfg.agent.model.reward_input == "env_and_x"
     copy_environment_model(source_agent, agent, keep_reward)
@@ -84,7 +95,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         counters={"updates": learner.num_updates},
         meta=meta,
     )
-    stats = run_evaluation(cfg, agent, run, "transfer", cfg.seed + 10_000)
+    stats = run_evaluation(target_cfg, agent, run, "transfer", cfg.seed + 10_000)
     logger.log(stats, 0, learner.num_updates)
     logger.close()
     transfer_figures(cfg, run)
