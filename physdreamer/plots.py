@@ -69,39 +69,49 @@ def reward_boxplot(
     return _save(fig, path)
 
 
+def sharpest_turn(line: np.ndarray, window: int = 10) -> np.ndarray:
+    """The point of a closed polyline ``[K, 2]`` where it turns most within ``window`` vertices
+    (the hairpin of the evaluation lake)."""
+    heading = np.unwrap(np.arctan2(*np.diff(np.vstack([line, line[:1]]), axis=0).T[::-1]))
+    turn = np.abs(np.roll(heading, -window) - heading)
+    turn[-window:] = 0.0
+    return line[(int(np.argmax(turn)) + window // 2) % len(line)]
+
+
 def trajectories(
     runs: Mapping[str, np.ndarray],
     shore: np.ndarray,
     follow_line: np.ndarray,
     path: str | Path,
-    zoom: tuple[float, float, float] | None = None,
+    zoom: float = 18.0,
 ) -> Path:
-    """Robot paths ``{label: pose [episodes, T, 3]}`` on the lake; ``zoom=(x, y, half_width)``
-    crops to a spot such as the hairpin (Fig. 5c)."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    """Robot paths ``{label: pose [episodes, T, 3]}`` on the whole lake (left) and around its
+    sharpest turn, ``zoom`` m either side (right: the hairpin, paper Fig. 5c)."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
     ring = np.vstack([shore, shore[:1]])
-    ax.fill(ring[:, 0], ring[:, 1], color="#cfe3f5", zorder=0)
-    ax.plot(ring[:, 0], ring[:, 1], color="#5b4a2f", lw=1.5, label="shore")
     line = np.vstack([follow_line, follow_line[:1]])
-    ax.plot(line[:, 0], line[:, 1], "--", color="grey", lw=1, label="follow line (10 m)")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for color, (label, pose) in zip(colors, runs.items(), strict=False):
-        for i, episode in enumerate(np.asarray(pose)):
-            ax.plot(
-                episode[:, 0],
-                episode[:, 1],
-                color=color,
-                lw=1,
-                alpha=0.8,
-                label=label if i == 0 else None,
-            )
-    if zoom is not None:
-        x, y, w = zoom
-        ax.set_xlim(x - w, x + w)
-        ax.set_ylim(y - w, y + w)
-    ax.set_aspect("equal")
-    ax.legend(fontsize=8, loc="best")
-    ax.set(xlabel="x [m]", ylabel="y [m]")
+    for ax in axes:
+        ax.fill(ring[:, 0], ring[:, 1], color="#cfe3f5", zorder=0)
+        ax.plot(ring[:, 0], ring[:, 1], color="#5b4a2f", lw=1.5, label="shore")
+        ax.plot(line[:, 0], line[:, 1], "--", color="grey", lw=1, label="follow line (10 m)")
+        for color, (label, pose) in zip(colors, runs.items(), strict=False):
+            for i, episode in enumerate(np.asarray(pose)):
+                ax.plot(
+                    episode[:, 0],
+                    episode[:, 1],
+                    color=color,
+                    lw=1,
+                    alpha=0.8,
+                    label=label if i == 0 else None,
+                )
+        ax.set_aspect("equal")
+        ax.set(xlabel="x [m]", ylabel="y [m]")
+    x, y = sharpest_turn(follow_line)
+    axes[1].set_xlim(x - zoom, x + zoom)
+    axes[1].set_ylim(y - zoom, y + zoom)
+    axes[1].set_title("sharpest turn")
+    axes[0].legend(fontsize=8, loc="best")
     return _save(fig, path)
 
 
