@@ -146,5 +146,5 @@ def test_pretrained_dynamics_beats_constant_velocity_fast():
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["heron", "husky"])
 def test_pretrained_dynamics_beats_constant_velocity(robot):
-    model, constant = pretrained_errors(robot, env_steps=20_000, updates=3000, lr=2e-4, batch=16)
+    model, constant = pretrained_errors(robot, env_steps=20_000, updates=1000, lr=5e-4, batch=64)
     assert model <= 0.5 * constant, (model, constant)
