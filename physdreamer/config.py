@@ -142,7 +142,7 @@ class Config:
     mode: Mode = Mode.train
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda
-    threads: int = 2  # torch intra-op threads
+    threads: int = 2  # torch intra-op threads of updates (acting runs on one)
     progress: bool | None = None  # tqdm bar; None = only when stdout is a TTY
     resume: str | None = None  # a run folder to continue (train mode)
     run_dir: str | None = None  # eval mode: the run folder to evaluate

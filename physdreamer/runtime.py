@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import random
+from collections.abc import Iterator
+from contextlib import contextmanager
 import signal
 import sys
 from types import FrameType
@@ -56,6 +58,19 @@ def progress(total: int, desc: str, enabled: bool | None, initial: int = 0) -> t
     return tqdm(
         total=total, initial=initial, desc=desc, disable=disable, dynamic_ncols=True, unit="step"
     )
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run a block with ``n`` torch intra-op threads. Acting on one observation is fastest on
+    one thread (measured: 2 ms vs 43 ms per policy step with 2 threads on a busy 2-core CPU);
+    batched updates use the configured ``threads``."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def seed_everything(seed: int) -> None:

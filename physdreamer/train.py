@@ -18,7 +18,7 @@ from physdreamer.environment import make_env
 from physdreamer.evaluate import evaluate
 from physdreamer.logging import MetricsLogger
 from physdreamer.plots import learning_curves, proprio_prediction
-from physdreamer.runtime import GracefulStop, progress, seed_everything
+from physdreamer.runtime import GracefulStop, progress, seed_everything, torch_threads
 
 
 class Run:
@@ -140,6 +140,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         )
 
     stop = GracefulStop().install()  # SIGTERM/SIGINT from here on: checkpoint, then exit
+    torch.set_num_threads(1)  # acting and evaluation; updates run with cfg.threads
     if counters["env_steps"] == 0:
         logger.log(run_evaluation(cfg, agent, run, "step_000000", cfg.seed + 10_000), 0, 0)
 
@@ -153,17 +154,18 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         counters["episodes"] += int(batch["next", "done"].sum())
         bar.update(batch.numel())
         if counters["env_steps"] >= prefill:
-            for _ in range(round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)):
-                metrics = learner.update(
-                    sample_slices(replay).to(device),
-                    dynamics_batches=lambda: sample_slices(replay).to(device),
-                )
-                if learner.num_updates % t.checkpoint_every_updates == 0:
-                    train_metrics = {f"train/{k}": v for k, v in metrics.items()}
-                    logger.log(train_metrics, counters["env_steps"], learner.num_updates)
-                    checkpoint()
-                if stop.requested:
-                    break
+            with torch_threads(cfg.threads):
+                for _ in range(round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)):
+                    metrics = learner.update(
+                        sample_slices(replay).to(device),
+                        dynamics_batches=lambda: sample_slices(replay).to(device),
+                    )
+                    if learner.num_updates % t.checkpoint_every_updates == 0:
+                        train_metrics = {f"train/{k}": v for k, v in metrics.items()}
+                        logger.log(train_metrics, counters["env_steps"], learner.num_updates)
+                        checkpoint()
+                    if stop.requested:
+                        break
             collector.update_policy_weights_()
         if stop.requested:
             break
