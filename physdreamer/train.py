@@ -47,14 +47,15 @@ def evaluation_env(cfg: DictConfig, agent, seed: int):
 
 def run_evaluation(cfg: DictConfig, agent, run: Run, tag: str, seed: int) -> dict[str, float]:
     env = evaluation_env(cfg, agent, seed)
-    stats = evaluate(
-        env,
-        agent.policy(explore=False),
-        episodes=cfg.eval.episodes,
-        max_steps=cfg.eval.max_steps,
-        warmup=cfg.eval.warmup,
-        save_to=run.evals / f"{tag}.npz",
-    )
+    with torch_threads(1):
+        stats = evaluate(
+            env,
+            agent.policy(explore=False),
+            episodes=cfg.eval.episodes,
+            max_steps=cfg.eval.max_steps,
+            warmup=cfg.eval.warmup,
+            save_to=run.evals / f"{tag}.npz",
+        )
     env.close()
     return {f"eval/{k}": v for k, v in stats.items()}
 
