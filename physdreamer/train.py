@@ -3,6 +3,7 @@ schedule] → imagine → update actor and value → evaluate → checkpoint. Re
 
 from __future__ import annotations
 
+import shutil
 from functools import partial
 from pathlib import Path
 
@@ -126,6 +127,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
             f"{learner.num_updates} updates, {len(replay)} replay steps"
         )
     else:
+        if run.replay.exists():  # died before its first checkpoint: nothing to resume from
+            print(f"[physdreamer] {run.root} has a replay but no checkpoint: starting afresh")
+            shutil.rmtree(run.replay)
         replay = make_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
     logger = MetricsLogger(run.root, cfg, keep_rows=counters["metrics_rows"])
 
