@@ -19,7 +19,10 @@ from physdreamer.environment import make_env
 from physdreamer.evaluate import evaluate
 from physdreamer.logging import MetricsLogger
 from physdreamer.plots import learning_curves, proprio_prediction
+from physdreamer.policy import RECURRENT
 from physdreamer.runtime import GracefulStop, progress, seed_everything, torch_threads
+
+RECURRENT_KEYS = (RECURRENT, ("next", RECURRENT))  # the policy's filter state: not data
 
 
 class Run:
@@ -154,7 +157,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     bar = progress(t.env_steps, "train", cfg.progress, initial=counters["env_steps"])
     last_eval: dict[str, float] = {}
     for batch in collector:
-        replay.extend(batch.reshape(-1).cpu())
+        replay.extend(batch.exclude(*RECURRENT_KEYS).reshape(-1).cpu())
         counters["env_steps"] += batch.numel()
         counters["episodes"] += int(batch["next", "done"].sum())
         bar.update(batch.numel())

@@ -12,6 +12,10 @@ from physdreamer.agent import DreamerAgent, PhysDreamerAgent
 from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
 from physdreamer.dynamics.analytic import analytic_dynamics
 
+# The test models are small: one thread is as fast as two, and it avoids OpenMP's spin-wait
+# collapse (10x slower, measured) when the two cores are shared (pytest-xdist, other jobs).
+torch.set_num_threads(1)
+
 ENV_IDS = {"heron": "ShoreFollowing-Heron-v0", "husky": "ShoreFollowing-Husky-v0"}
 ROBOTS = tuple(ENV_IDS)
 SLOTS = ("learned", "frozen", "analytic")
