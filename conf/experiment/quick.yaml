@@ -1,8 +1,9 @@
 # @package _global_
 # What bare `python launch.py` runs: a short but meaningful PhysDreamer training on the Heron
-# (about 30 min on a 2-core CPU). Paper sizes; a lower train ratio than the paper's 100.
+# (about 30 min on a 2-core CPU): 5 random prefill episodes, then 70 updates after each
+# episode from the 5th to the 15th = 770 updates. Paper sizes; train ratio 70 (paper: 100).
 train:
-  env_steps: 10000
+  env_steps: 7500
   prefill_episodes: 5
   updates_per_episode: 70
   batch_size: 16
