@@ -130,13 +130,15 @@ def sample_slices(rb: TensorDictReplayBuffer) -> TensorDictBase:
     return rb.sample().reshape(-1, rb.sampler.slice_len)
 
 
-def check_finite(td: TensorDictBase) -> None:
-    """Raise ``ValueError`` naming the first floating-point entry of ``td`` with NaN or ±inf.
+def check_finite(td: TensorDictBase, keys: list | None = None) -> None:
+    """Raise ``ValueError`` naming the first floating-point entry of ``td`` (or of ``keys``)
+    with NaN or ±inf.
 
     One host sync when everything is finite (the usual case).
     """
+    items = ((k, td.get(k)) for k in keys) if keys is not None else td.items(True, True)
     keys, values = [], []
-    for key, value in td.items(include_nested=True, leaves_only=True):
+    for key, value in items:
         if isinstance(value, torch.Tensor) and value.is_floating_point():
             keys.append(key)
             values.append(value)

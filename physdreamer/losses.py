@@ -18,12 +18,12 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import LossModule
 
+from physdreamer.data import check_finite
 from physdreamer.dynamics.learned import LearnedDynamics
 from physdreamer.imagination import imagine
 from physdreamer.models import TanhNormalActor
 from physdreamer.world_model import (
     WorldModel,
-    check_finite,
     observed_sequence,
     previous_sequence,
     reset_mask,

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.utils import NestedKey
 from torch import nn
 
 from physdreamer.dynamics.base import DynamicsModel
@@ -43,14 +42,6 @@ def reward_input_dim(
     _check_choice("reward_input", reward_input, REWARD_INPUTS)
     extra = {"env": 0, "env_and_dyn": dyn_feature, "env_and_x": proprio_dim}[reward_input]
     return env_feature + extra
-
-
-def check_finite(batch: TensorDictBase, keys: list[NestedKey]) -> None:
-    """Raise ValueError naming the first of ``keys`` holding a NaN or an infinity (one sync)."""
-    finite = torch.stack([torch.isfinite(batch.get(key)).all() for key in keys])
-    if not bool(finite.all()):
-        bad = keys[int((~finite).nonzero()[0])]
-        raise ValueError(f"non-finite values (NaN or inf) in batch key {bad!r}")
 
 
 def reset_mask(batch: TensorDictBase) -> torch.Tensor:
