@@ -38,13 +38,15 @@ def _point_segment_distances(points: np.ndarray, start: np.ndarray, edge: np.nda
 
 
 class _CellCandidates:
-    """Segments as start and edge points, (S, 2) and transposed (2, S), contiguous."""
+    """Segments as start and edge points, (S, 2) and transposed (2, S), contiguous, and the
+    squared edge lengths (S,) (rotation-invariant, so a scan need not recompute them)."""
 
-    __slots__ = ("start", "edge", "start_t", "edge_t")
+    __slots__ = ("start", "edge", "start_t", "edge_t", "edge_sq")
 
     def __init__(self, start: np.ndarray, edge: np.ndarray) -> None:
         self.start, self.edge = np.ascontiguousarray(start), np.ascontiguousarray(edge)
         self.start_t, self.edge_t = np.ascontiguousarray(start.T), np.ascontiguousarray(edge.T)
+        self.edge_sq = np.maximum(np.einsum("ks,ks->s", self.edge_t, self.edge_t), 1e-300)
 
 
 DEFAULT_FOV = float(np.deg2rad(255.0))
@@ -87,6 +89,7 @@ class Lidar:
         self.angles = beam_angles(n_beams, fov)
         self._step = self.angles[1] - self.angles[0]
         self._turn = 2.0 * np.pi / self._step  # one full turn, in beams
+        self._no_return = np.full(n_beams, self.max_range)
         self._cos = np.cos(self.angles)
         self._sin = np.sin(self.angles)
         self._all = _CellCandidates(segments[:, 0], segments[:, 1] - segments[:, 0])
@@ -119,28 +122,42 @@ class Lidar:
         return self._all, False
 
     def scan(self, x: float, y: float, yaw: float) -> np.ndarray:
-        """Ranges of all beams from pose (x, y, yaw) → (n_beams,) float32.
+        """Ranges of all beams from pose (x, y, yaw) → (n_beams,) float32."""
+        return self.measure(x, y, yaw)[0]
+
+    def measure(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, float]:
+        """The scan from pose (x, y, yaw) and the exact distance from (x, y) to the shore, in one
+        pass over the cached segments → ((n_beams,) float32, float).
 
         Each candidate segment is seen from the origin under an angular interval; only the
         beams inside that interval are intersected with it, so the work is about the number of
         (beam, segment) hits rather than beams × candidates.
         """
-        seg, _ = self._candidates(x, y)
+        seg, cached = self._candidates(x, y)
         c, s = math.cos(yaw), math.sin(yaw)
-        to_body = np.array([[c, s], [-s, c]])
-        ux, uy = u = to_body @ (seg.start_t - np.array([[x], [y]]))  # (2, S) segment starts
-        fx, fy = to_body @ seg.edge_t  # (2, S) segment edges, body frame
+        to_body = np.array(((c, s), (-s, c)))
+        origin = np.array(((c * x + s * y,), (c * y - s * x,)))  # (2, 1) robot, body frame
+        ux, uy = u = to_body @ seg.start_t - origin  # (2, S) segment starts
+        fx, fy = f = to_body @ seg.edge_t  # (2, S) segment edges, body frame
         cross = ux * fy - uy * fx
+        uu, uf = np.einsum("ks,ks->s", u, u), np.einsum("ks,ks->s", u, f)
         start_angle = np.arctan2(uy, ux)
-        sweep = np.arctan2(cross, np.einsum("ks,ks->s", u, u + (fx, fy)))  # start → end
+        sweep = np.arctan2(cross, uu + uf)  # start → end
         lo = np.minimum(start_angle, start_angle + sweep)
         beam, owner = self._beams_between(lo, lo + np.abs(sweep))
         # ray t·d meets the segment's line u + s·f at t = (u × f) / (d × f)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = cross[owner] / (self._cos[beam] * fy[owner] - self._sin[beam] * fx[owner])
-        ranges = np.full(self.n_beams, self.max_range)
+        ranges = self._no_return.copy()
         np.fmin.at(ranges, beam, t)  # fmin skips the NaN of a beam along a segment
-        return np.maximum(ranges, self.min_range).astype(np.float32)
+        np.maximum(ranges, self.min_range, out=ranges)
+        # nearest point of segment i: u + a f, a = clip(−u·f / |f|², 0, 1)
+        along = np.minimum(np.maximum(uf / -seg.edge_sq, 0.0), 1.0)
+        nearest_sq = (uu + along * (uf + uf + along * seg.edge_sq)).min(initial=np.inf)
+        distance = math.sqrt(max(nearest_sq, 0.0))
+        if not cached or distance > self.max_range:  # the cache is exact only within range
+            distance = self.distance(x, y)
+        return ranges.astype(np.float32), distance
 
     def _beams_between(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Beams whose body-frame angle lies in [lo_i, hi_i] (mod 2π), intervals (S,) with
@@ -148,7 +165,7 @@ class Lidar:
         first = (lo - self.angles[0]) / self._step - _INDEX_EPS  # fractional beam indices
         last = (hi - self.angles[0]) / self._step + _INDEX_EPS
         owner = np.arange(len(lo))
-        wraps = np.flatnonzero((hi > np.pi) | (lo < -np.pi))
+        wraps = np.nonzero((hi > np.pi) | (lo < -np.pi))[0]
         if len(wraps):  # intervals passing behind the robot: take them one turn round too
             shift = np.where(hi[wraps] > np.pi, -self._turn, self._turn)
             first = np.concatenate([first, first[wraps] + shift])

@@ -201,8 +201,8 @@ class ShoreFollowingEnv(gym.Env):
         """Observation and info of the current state (rewards from the true state)."""
         x, y, yaw = self.robot.pose
         velocity = self.robot.body_velocity
-        distance = self.lidar.distance(x, y)
-        self._laser = self._noisy_laser(self.lidar.scan(x, y, yaw))
+        ranges, distance = self.lidar.measure(x, y, yaw)
+        self._laser = self._noisy_laser(ranges)
         proprio = np.asarray(velocity, dtype=np.float32)
         if self.perturbation.proprio_noise > 0:
             proprio += self.np_random.normal(0.0, self.perturbation.proprio_noise, 3)

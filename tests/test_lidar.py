@@ -62,9 +62,12 @@ def test_distance_matches_brute_force(lake):
     # water, land, and far outside the cached grid
     points = np.concatenate([rng.uniform(lo, hi, (60, 2)), rng.uniform(lo - 80, hi + 80, (20, 2))])
     for point in points:
-        assert lidar.distance(*point) == pytest.approx(
-            brute_force_distance(lake.segments, point), abs=1e-9
-        )
+        expected = brute_force_distance(lake.segments, point)
+        assert lidar.distance(*point) == pytest.approx(expected, abs=1e-9)
+        yaw = rng.uniform(-np.pi, np.pi)
+        ranges, distance = lidar.measure(*point, yaw)  # the one-pass scan and distance
+        assert distance == pytest.approx(expected, abs=1e-9)
+        np.testing.assert_array_equal(ranges, lidar.scan(*point, yaw))
 
 
 def wall(x: float, half_length: float = 50.0) -> np.ndarray:

@@ -39,6 +39,9 @@ class PymunkQueryLidar(Lidar):
                 ranges[beam] = hit.alpha * self.max_range
         return np.clip(ranges, self.min_range, self.max_range).astype(np.float32)
 
+    def measure(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, float]:
+        return self.scan(x, y, yaw), self.distance(x, y)
+
 
 class PymunkLidarEnv(ShoreFollowingEnv):
     """The environment with the per-beam pymunk lidar."""
