@@ -111,8 +111,27 @@ def test_gradients_reach_the_actions(robot):
 
 
 @pytest.mark.parametrize("robot", ["heron", "husky"])
+def test_a_saturated_slew_passes_a_straight_through_gradient(robot):
+    model = analytic_dynamics(robot)
+    state, belief = model.initial(torch.Size([16]))
+    action = torch.where(torch.arange(16)[:, None] % 2 == 0, 1.0, -1.0).expand(16, 2)
+    belief[:, :2] = -action  # the command at the opposite extreme: slew-limited all step long
+    grads, states = {}, {}
+    for straight_through in (False, True):
+        model.straight_through = straight_through
+        leaf = action.clone().requires_grad_()
+        _, _, states[straight_through], _ = model.prior_step(state, belief, leaf)
+        (grads[straight_through],) = torch.autograd.grad(states[straight_through][:, 0].sum(), leaf)
+    torch.testing.assert_close(states[True], states[False])  # the same forward pass
+    assert grads[False].abs().max() == 0  # the exact gradient of a saturated limit
+    assert (grads[True].sum(-1) > 0).all()  # more command, more forward speed
+
+
+@pytest.mark.parametrize("robot", ["heron", "husky"])
 def test_prior_step_gradient_is_exact(robot):
-    model = analytic_dynamics(robot, current_speed=0.4, current_direction=1.0).double()
+    model = analytic_dynamics(
+        robot, current_speed=0.4, current_direction=1.0, straight_through=False
+    ).double()
     generator = torch.Generator().manual_seed(3)
     state = torch.tensor([[0.7, -0.2, 0.3], [-0.4, 0.1, -0.5]], dtype=torch.float64)
     if robot == "husky":

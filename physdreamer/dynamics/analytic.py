@@ -24,6 +24,21 @@ from envs.params import SUBSTEP_DT, SUBSTEPS, HeronParams, HuskyParams
 from physdreamer.dynamics.base import DynamicsModel
 
 
+def slew_step(
+    command: torch.Tensor, target: torch.Tensor, max_change, straight_through: bool
+) -> torch.Tensor:
+    """``command`` moved towards ``target`` by at most ``max_change`` (a float or a tensor that
+    broadcasts). ``straight_through``: the backward pass treats the limit as absent (gradient 1
+    w.r.t. ``target``), so a saturated actuator still tells the actor which way to push; the
+    exact gradient there is 0, which starves imagination of action gradients while the actor
+    explores with large, fast-changing actions. The forward value is the same either way."""
+    change = target - command
+    limited = torch.clamp(change, -max_change, max_change)
+    if straight_through:
+        limited = change + (limited - change).detach()
+    return command + limited
+
+
 def lag_gain(time_constant: float) -> float:
     """Exact per-substep gain ``1 − exp(−h/τ)`` of a first-order lag with held target."""
     return 1.0 - math.exp(-SUBSTEP_DT / time_constant)
@@ -109,6 +124,7 @@ class AnalyticHeronDynamics(AnalyticDynamics):
     knows no world frame, so for the simulator's world-frame direction β and a start heading ψ0
     pass ``β − ψ0``. ``damping_scale`` (k) scales both damping matrices. A zero belief means:
     thrusters idle and no current; use ``initial`` to start with the current.
+    ``straight_through``: the slew limit's surrogate gradient (:func:`slew_step`).
     """
 
     def __init__(
@@ -119,9 +135,11 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         current_speed: float = 0.0,
         current_direction: float = 0.0,
         std: float = 1e-3,
+        straight_through: bool = True,
     ) -> None:
         super().__init__(std)
         p = params or HeronParams()
+        self.straight_through = straight_through
         if damping_scale <= 0 or current_speed < 0:
             raise ValueError(
                 f"need damping_scale > 0 and current_speed >= 0, got {damping_scale}, "
@@ -163,7 +181,7 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         if self.has_current:  # (c_u, c_v, 0): no yaw component
             current = nn.functional.pad(belief[..., 4:6], (0, 1))
         for _ in range(SUBSTEPS):
-            command = command + (action - command).clamp(-self._slew, self._slew)
+            command = slew_step(command, action, self._slew, self.straight_through)
             thrust = thrust.lerp(self.thrust_map(command), self._alpha)
             nu_r = nu - current if self.has_current else nu
             damping = torch.addcmul(self.linear_damping, self.quadratic_damping, nu_r.abs()) * nu_r
@@ -184,7 +202,8 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
     ``belief [*B, 2]`` = the slewed twist command *minus* the lagged twist (u, r) held in the
     state, so that a zero belief (a slice starting from zero latents) means an actuator in
     steady state at the observed velocity, not a robot commanded to stop. In the simulator's
-    terms: command = (u, r) + belief.
+    terms: command = (u, r) + belief. ``straight_through``: the slew limit's surrogate
+    gradient (:func:`slew_step`).
     """
 
     belief_dim = 2
@@ -195,9 +214,11 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         *,
         damping_scale: float = 1.0,
         std: float = 1e-3,
+        straight_through: bool = True,
     ) -> None:
         super().__init__(std)
         p = params or HuskyParams()
+        self.straight_through = straight_through
         if damping_scale <= 0:
             raise ValueError(f"damping_scale must be > 0, got {damping_scale}")
         self.params = p
@@ -218,7 +239,7 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         command = twist + belief
         target = action * self.command_scale
         for _ in range(SUBSTEPS):
-            command = command + torch.clamp(target - command, -self.max_change, self.max_change)
+            command = slew_step(command, target, self.max_change, self.straight_through)
             twist = twist.lerp(command, self._alpha)
         next_state = twist @ self.twist_to_state
         return next_state, self.std.expand_as(next_state), next_state, command - twist
@@ -226,9 +247,10 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
 
 def analytic_dynamics(robot: str, **overrides) -> DynamicsModel:
     """The analytic dynamics of ``robot`` ("heron" | "husky") with keyword ``overrides`` of its
-    class (``params``, ``damping_scale``, ``std``; Heron also ``current_speed``,
-    ``current_direction``). Like the simulator, the current acts on the Heron only: the
-    ``current_*`` overrides are dropped for the Husky (so one perturbation config serves both).
+    class (``params``, ``damping_scale``, ``std``, ``straight_through``; Heron also
+    ``current_speed``, ``current_direction``). Like the simulator, the current acts on the Heron
+    only: the ``current_*`` overrides are dropped for the Husky (one perturbation config serves
+    both).
     """
     if robot == "heron":
         return AnalyticHeronDynamics(**overrides)
