@@ -9,3 +9,4 @@ model:
   robot: ${robot.name}
   damping_scale: 1.0
   current_speed: 0.0
+  straight_through: true   # surrogate gradient through the slew limit (false: the exact, often zero, one)
