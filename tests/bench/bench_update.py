@@ -5,9 +5,11 @@ Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one 
 
     python tests/bench/bench_update.py [--threads 2] [--runs 10] [--warmup 3]
 
-Per phase: ``world_model`` (+ the learned slot's scheduled updates, ``dynamics``), ``actor``
-(imagination and its backward), ``value``. The learned slot trains on its schedule (every 10th
-update runs 50 dynamics steps): the median is the typical update, ``mean`` amortises them.
+Agents take turns (one update each, round robin) so that a machine whose speed drifts
+affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
+``dynamics``), ``actor`` (imagination and its backward), ``value``. The learned slot trains on
+its schedule (every 10th update runs 50 dynamics steps): the median is the typical update,
+``mean`` amortises them.
 """
 
 from __future__ import annotations
@@ -95,10 +97,8 @@ def our_update_fn(
     return update
 
 
-def measure(update: Callable[[], dict[str, float]], runs: int, warmup: int) -> dict[str, float]:
-    for _ in range(warmup):
-        update()
-    results = [update() for _ in range(runs)]
+def summarize(results: list[dict[str, float]]) -> dict[str, float]:
+    """Median of each phase and of the totals, and the mean total, over timed updates."""
     totals = [sum(r.values()) for r in results]
     out = {k: statistics.median(r[k] for r in results) for k in results[0]}
     return out | {"total": statistics.median(totals), "mean": statistics.fmean(totals)}
@@ -117,11 +117,17 @@ def main() -> None:
     torch.manual_seed(0)
     sizes = dict(batch_size=args.batch, seq_len=args.seq, horizon=args.horizon)
     names = ["physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer"]
-    results = {"reference (TorchRL)": measure(reference_update_fn(**sizes), args.runs, args.warmup)}
     with tempfile.TemporaryDirectory() as folder:
-        for name in names:
-            update = our_update_fn(name, Path(folder), **sizes)
-            results[name] = measure(update, args.runs, args.warmup)
+        updates = {"reference (TorchRL)": reference_update_fn(**sizes)}
+        updates |= {name: our_update_fn(name, Path(folder), **sizes) for name in names}
+        for update in updates.values():
+            for _ in range(args.warmup):
+                update()
+        timed: dict[str, list[dict[str, float]]] = {name: [] for name in updates}
+        for _ in range(args.runs):  # round robin: a machine that slows down slows every agent
+            for name, update in updates.items():
+                timed[name].append(update())
+    results = {name: summarize(runs) for name, runs in timed.items()}
     reference = results["reference (TorchRL)"]["total"]
     print(
         f"full update, batch {args.batch}x{args.seq}, env RSSM stoch 30 / deter 300 / hidden 300, "
