@@ -1,0 +1,91 @@
+"""What a trained run's world model believes (prints, asserts nothing): on a batch of its own
+replay slices, the reward head's error on real transitions, the value head's range, and the
+imagined 15-step λ-return of the actor against constant actions (spin, stand still, cruise).
+When the actor settles on a behaviour that scores badly in the simulator, this shows whether
+the world model is what prefers it.
+
+    python tests/bench/imagined_returns.py outputs/<run> [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from physdreamer.build import build_agent, checkpoint_meta
+from physdreamer.checkpoint import load_checkpoint
+from physdreamer.config import run_folder_config
+from physdreamer.data import reopen_replay, sample_slices
+from physdreamer.imagination import imagine
+from physdreamer.losses import lambda_return
+from physdreamer.train import Run
+
+CONSTANT_ACTIONS = {
+    "spin left (-1, 1)": (-1.0, 1.0),
+    "spin right (1, -1)": (1.0, -1.0),
+    "stand still (0, 0)": (0.0, 0.0),
+    "cruise (0.4, 0.4)": (0.4, 0.4),
+    "cruise (0.6, 0.6)": (0.6, 0.6),
+}
+
+
+class ConstantActor:
+    """The actor's ``sample`` interface, always returning ``action``."""
+
+    action_dim = 2
+
+    def __init__(self, action: tuple[float, float]) -> None:
+        self.action = torch.tensor(action)
+
+    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        return self.action.expand(*feature.shape[:-1], self.action_dim)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.manual_seed(args.seed)
+    run = Run(args.run_dir)
+    cfg = run_folder_config(run.root)
+    agent = build_agent(cfg)
+    load_checkpoint(
+        run.checkpoint, modules={"agent": agent}, expected_meta=checkpoint_meta(cfg),
+        restore_rng=False,
+    )
+    t, model, a = cfg.train, agent.world_model, cfg.agent.model
+    replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+    with torch.no_grad():
+        batch = sample_slices(replay)
+        latents = model.observe(batch)
+        feature = model.feature(latents)[:, 1:]
+        proprio = latents.get("proprio")[:, 1:] if model.dynamics is not None else None
+        predicted = model.predict_reward(feature, proprio).squeeze(-1)
+        true = batch["next", "reward"].squeeze(-1)
+        value = agent.value(feature)
+        print(f"{run.root}: {len(replay)} replay steps, batch {tuple(true.shape)}")
+        print(f"reward head on real transitions: RMSE {(predicted - true).pow(2).mean().sqrt():.3f}"
+              f" (true mean {true.mean():.3f}, predicted mean {predicted.mean():.3f})")
+        print(f"value head on posteriors: mean {value.mean():.2f}, min {value.min():.2f}, "
+              f"max {value.max():.2f}")
+        print(f"| policy | imagined reward | value | λ-return | x_hat after {a.horizon} steps |")
+        print("|---|---|---|---|---|")
+        start = latents[:, 1:].reshape(-1)
+        actors = {"actor (sampled)": agent.actor}
+        actors |= {name: ConstantActor(action) for name, action in CONSTANT_ACTIONS.items()}
+        for name, actor in actors.items():
+            trajectory = imagine(start, actor, model, a.horizon)
+            feature = trajectory["feature"]
+            x_hat = trajectory.get("proprio", None)
+            reward = model.predict_reward(feature[:, :-1], None if x_hat is None else x_hat[:, :-1])
+            value = agent.value(feature)
+            returns = lambda_return(reward, value[:, :-1], value[:, -1], a.gamma, a.lmbda)
+            end = "-" if x_hat is None else ", ".join(f"{v:.2f}" for v in x_hat[:, -1].mean(0))
+            print(f"| {name} | {reward.mean():.3f} | {value.mean():.2f} | "
+                  f"{returns[:, 0].mean():.2f} | {end} |")
+
+
+if __name__ == "__main__":
+    main()
