@@ -21,20 +21,27 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 EPISODE_STEPS = 500  # max_episode_steps of the registered simulator ids
 
 
-class Mode(str, Enum):
+class Choice(str, Enum):
+    """A string option that prints as its value (run folders read ``train``, not ``Mode.train``)."""
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class Mode(Choice):
     train = "train"
     eval = "eval"
     pretrain_dynamics = "pretrain_dynamics"
     transfer = "transfer"
 
 
-class LoggerBackend(str, Enum):
+class LoggerBackend(Choice):
     csv = "csv"
     wandb = "wandb"
     none = "none"
 
 
-class CollectorBackend(str, Enum):
+class CollectorBackend(Choice):
     direct = "direct"
     process = "process"
     ray = "ray"
