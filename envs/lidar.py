@@ -155,7 +155,7 @@ class Lidar:
         along = np.minimum(np.maximum(uf / -seg.edge_sq, 0.0), 1.0)
         nearest_sq = (uu + along * (uf + uf + along * seg.edge_sq)).min(initial=np.inf)
         distance = math.sqrt(max(nearest_sq, 0.0))
-        if not cached or distance > self.max_range:  # the cache is exact only within range
+        if cached and distance > self.max_range:  # a cell's subset is exact only within range
             distance = self.distance(x, y)
         return ranges.astype(np.float32), distance
 

@@ -203,7 +203,8 @@ class ActorLoss(LossModule):
     value head is not held out, so that :class:`ValueLoss` reuses its predictions instead of
     running it again: differentiate ``loss_actor`` w.r.t. the actor's parameters only (the
     learner does, with ``torch.autograd.grad``). Returns ``(losses, trajectory [N, H - 1])`` with
-    ``"feature"``, ``"state_value"`` (attached), ``"lambda_target"`` and ``"discount"``.
+    ``"feature"``, ``"reward"`` (predicted), ``"state_value"`` (attached), ``"lambda_target"``
+    and ``"discount"``.
     """
 
     @dataclass
@@ -260,6 +261,7 @@ class ActorLoss(LossModule):
         discount = self.gamma ** torch.arange(steps, device=returns.device, dtype=returns.dtype)
         discount = discount.reshape(1, steps, 1).expand_as(returns)
         out = trajectory[:, :-1]
+        out.set("reward", reward.detach())
         out.set(keys.value, value[:, :-1])
         out.set(keys.lambda_target, returns.detach())
         out.set(keys.discount, discount)

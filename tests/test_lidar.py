@@ -65,9 +65,8 @@ def test_distance_matches_brute_force(lake):
         expected = brute_force_distance(lake.segments, point)
         assert lidar.distance(*point) == pytest.approx(expected, abs=1e-9)
         yaw = rng.uniform(-np.pi, np.pi)
-        ranges, distance = lidar.measure(*point, yaw)  # the one-pass scan and distance
+        _, distance = lidar.measure(*point, yaw)  # the one-pass distance (scan: test above)
         assert distance == pytest.approx(expected, abs=1e-9)
-        np.testing.assert_array_equal(ranges, lidar.scan(*point, yaw))
 
 
 def wall(x: float, half_length: float = 50.0) -> np.ndarray:

@@ -25,7 +25,10 @@ from physdreamer.dynamics.base import DynamicsModel
 
 
 def slew_step(
-    command: torch.Tensor, target: torch.Tensor, max_change, straight_through: bool
+    command: torch.Tensor,
+    target: torch.Tensor,
+    max_change: float | torch.Tensor,
+    straight_through: bool,
 ) -> torch.Tensor:
     """``command`` moved towards ``target`` by at most ``max_change`` (a float or a tensor that
     broadcasts). ``straight_through``: the backward pass treats the limit as absent (gradient 1

@@ -1,6 +1,7 @@
 """What a trained run's world model believes (prints, asserts nothing): on a batch of its own
 replay slices, the reward head's error on real transitions, the value head's range, and the
-imagined 15-step λ-return of the actor against constant actions (spin, stand still, cruise).
+imagined λ-return of the actor against constant actions (spin, stand still, cruise), each
+through the actor loss's own imagination (``ActorLoss``).
 When the actor settles on a behaviour that scores badly in the simulator, this shows whether
 the world model is what prefers it.
 
@@ -12,13 +13,13 @@ from __future__ import annotations
 import argparse
 
 import torch
+from torch import nn
 
 from physdreamer.build import build_agent, checkpoint_meta
 from physdreamer.checkpoint import load_checkpoint
 from physdreamer.config import run_folder_config
 from physdreamer.data import reopen_replay, sample_slices
-from physdreamer.imagination import imagine
-from physdreamer.losses import lambda_return
+from physdreamer.losses import ActorLoss
 from physdreamer.train import Run
 
 CONSTANT_ACTIONS = {
@@ -30,13 +31,14 @@ CONSTANT_ACTIONS = {
 }
 
 
-class ConstantActor:
+class ConstantActor(nn.Module):
     """The actor's ``sample`` interface, always returning ``action``."""
 
     action_dim = 2
 
     def __init__(self, action: tuple[float, float]) -> None:
-        self.action = torch.tensor(action)
+        super().__init__()
+        self.register_buffer("action", torch.tensor(action))
 
     def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
         return self.action.expand(*feature.shape[:-1], self.action_dim)
@@ -55,7 +57,7 @@ def main() -> None:
         run.checkpoint, modules={"agent": agent}, expected_meta=checkpoint_meta(cfg),
         restore_rng=False,
     )
-    t, model, a = cfg.train, agent.world_model, cfg.agent.model
+    t, model = cfg.train, agent.world_model
     replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
     with torch.no_grad():
         batch = sample_slices(replay)
@@ -70,21 +72,21 @@ def main() -> None:
               f" (true mean {true.mean():.3f}, predicted mean {predicted.mean():.3f})")
         print(f"value head on posteriors: mean {value.mean():.2f}, min {value.min():.2f}, "
               f"max {value.max():.2f}")
-        print(f"| policy | imagined reward | value | λ-return | x_hat after {a.horizon} steps |")
+        print("| policy | imagined reward | value | λ-return | last imagined x_hat |")
         print("|---|---|---|---|---|")
-        start = latents[:, 1:].reshape(-1)
         actors = {"actor (sampled)": agent.actor}
         actors |= {name: ConstantActor(action) for name, action in CONSTANT_ACTIONS.items()}
         for name, actor in actors.items():
-            trajectory = imagine(start, actor, model, a.horizon)
-            feature = trajectory["feature"]
+            actor_loss = ActorLoss(
+                actor, agent.value, model, horizon=agent.horizon, gamma=agent.gamma,
+                lmbda=agent.lmbda,
+            )
+            _, trajectory = actor_loss(latents)
             x_hat = trajectory.get("proprio", None)
-            reward = model.predict_reward(feature[:, :-1], None if x_hat is None else x_hat[:, :-1])
-            value = agent.value(feature)
-            returns = lambda_return(reward, value[:, :-1], value[:, -1], a.gamma, a.lmbda)
             end = "-" if x_hat is None else ", ".join(f"{v:.2f}" for v in x_hat[:, -1].mean(0))
-            print(f"| {name} | {reward.mean():.3f} | {value.mean():.2f} | "
-                  f"{returns[:, 0].mean():.2f} | {end} |")
+            print(f"| {name} | {trajectory['reward'].mean():.3f} | "
+                  f"{trajectory['state_value'].mean():.2f} | "
+                  f"{trajectory['lambda_target'][:, 0].mean():.2f} | {end} |")
 
 
 if __name__ == "__main__":
