@@ -7,6 +7,8 @@ learner (``learner.py``) trains them, ``policy()`` + ``primer()`` act in a Torch
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -14,8 +16,9 @@ from torch import nn
 from torchrl.envs import Transform
 
 from physdreamer.dynamics.base import DynamicsModel
-from physdreamer.losses import ActorLoss, ValueLoss, WorldModelLoss
-from physdreamer.models import LaserDecoder, LaserEncoder, TanhNormalActor, mlp
+from physdreamer.heads import make_head
+from physdreamer.losses import ActorLoss, KLOptions, PercentileScale, ValueLoss, WorldModelLoss
+from physdreamer.models import LaserDecoder, LaserEncoder, make_actor
 from physdreamer.policy import FilterPolicy, make_primer
 from physdreamer.rssm import RSSM, filter_sequence
 from physdreamer.world_model import WorldModel, reset_mask, reward_input_dim
@@ -24,7 +27,14 @@ PROPRIO_DIM = 3
 
 
 class _Agent(nn.Module):
-    """World model + actor + value, with their losses and the acting policy."""
+    """World model + actor + value, with their losses and the acting policy.
+
+    Every size and option is a keyword with the paper's / Dreamer v1's value as default; the
+    robust alternatives (``heads.py``, :class:`~physdreamer.models.BoundedNormalActor`,
+    :class:`~physdreamer.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
+    ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
+    the value that supplies the lambda-return targets (0: none, v1).
+    """
 
     def __init__(
         self,
@@ -32,29 +42,54 @@ class _Agent(nn.Module):
         n_beams: int,
         action_dim: int,
         *,
-        env_stoch: int,
-        env_deter: int,
-        env_hidden: int,
-        cnn_depth: int,
-        reward_layers: int,
-        reward_units: int,
-        value_layers: int,
-        value_units: int,
-        actor_layers: int,
-        actor_units: int,
-        init_std: float,
-        free_nats_env: float,
-        reward_input: str,
-        horizon: int,
-        gamma: float,
-        lmbda: float,
-        imagine_subsample: int | None,
-        x_hat_timing: str,
-        explore_noise: float,
-        embed_proprio: bool,
-        embed_dim: int | None,
+        env_stoch: int = 30,
+        env_deter: int = 300,
+        env_hidden: int = 300,
+        embed_dim: int | None = None,
+        cnn_depth: int = 32,
+        reward_layers: int = 2,
+        reward_units: int = 400,
+        value_layers: int = 3,
+        value_units: int = 400,
+        actor_layers: int = 4,
+        actor_units: int = 400,
+        actor: str = "tanh_normal",
+        init_std: float = 5.0,
+        reward_head: str = "mse",
+        value_head: str = "mse",
+        free_nats_env: float = 3.0,
+        free_nats_dyn: float = 1.5,
+        kl_free_mode: str = "batch_mean",
+        kl_balance: float | None = None,
+        laser_target: str = "inverse",
+        laser_std: float = 1.0,
+        reward_input: str = "env",
+        velocity_reward: str = "learned",
+        target_speed: float = 1.0,
+        horizon: int = 15,
+        gamma: float = 0.97,
+        lmbda: float = 0.95,
+        imagine_subsample: int | None = None,
+        entropy_scale: float = 0.0,
+        return_norm: bool = False,
+        slow_value_rate: float = 0.0,
+        x_hat_timing: str = "previous",
+        explore_noise: float = 0.3,
+        embed_proprio: bool = False,
     ) -> None:
         super().__init__()
+        _check_sizes(
+            env_stoch=env_stoch, env_deter=env_deter, env_hidden=env_hidden, cnn_depth=cnn_depth,
+            reward_units=reward_units, value_units=value_units, actor_units=actor_units,
+            horizon=horizon,
+        )
+        if not (0 < gamma <= 1 and 0 <= lmbda <= 1):
+            raise ValueError(f"need 0 < gamma <= 1 and 0 <= lmbda <= 1, got {gamma}, {lmbda}")
+        if not 0 <= slow_value_rate <= 1 or not entropy_scale >= 0 or not explore_noise >= 0:
+            raise ValueError(
+                f"need slow_value_rate in [0, 1], entropy_scale >= 0, explore_noise >= 0; got "
+                f"{slow_value_rate}, {entropy_scale}, {explore_noise}"
+            )
         encoder = LaserEncoder(n_beams, cnn_depth)
         if embed_dim is not None and embed_dim != encoder.out_dim:
             raise ValueError(
@@ -76,7 +111,7 @@ class _Agent(nn.Module):
             encoder,
             env_rssm,
             LaserDecoder(env_feature, n_beams, cnn_depth),
-            mlp(reward_in, 1, reward_layers, reward_units),
+            make_head(reward_head, reward_in, reward_layers, reward_units),
             dynamics,
             action_dim=action_dim,
             proprio_dim=PROPRIO_DIM,
@@ -84,11 +119,22 @@ class _Agent(nn.Module):
             embed_proprio=embed_proprio,
             reward_input=reward_input,
             x_hat_timing=x_hat_timing,
+            laser_target=laser_target,
+            laser_std=laser_std,
+            velocity_reward=velocity_reward,
+            target_speed=target_speed,
         )
         feature = self.world_model.feature_dim
-        self.actor = TanhNormalActor(feature, action_dim, actor_layers, actor_units, init_std)
-        self.value = mlp(feature, 1, value_layers, value_units)
-        self.free_nats_env, self.explore_noise = free_nats_env, explore_noise
+        self.actor = make_actor(actor, feature, action_dim, actor_layers, actor_units, init_std)
+        self.value = make_head(value_head, feature, value_layers, value_units)
+        self.slow_value = None
+        if slow_value_rate > 0:
+            self.slow_value = copy.deepcopy(self.value).requires_grad_(False)
+        self.return_scale = PercentileScale() if return_norm else None
+        self.slow_value_rate = slow_value_rate
+        self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
+        self.dynamics_kl = KLOptions(free_nats_dyn, kl_free_mode, kl_balance)
+        self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample = imagine_subsample
 
@@ -100,9 +146,7 @@ class _Agent(nn.Module):
         """``(world model, actor, value)`` losses over this agent's modules (new wrappers,
         shared parameters). ``train_env_model=False``: transfer (see :class:`WorldModelLoss`)."""
         return (
-            WorldModelLoss(
-                self.world_model, free_nats=self.free_nats_env, train_env_model=train_env_model
-            ),
+            WorldModelLoss(self.world_model, kl=self.env_kl, train_env_model=train_env_model),
             ActorLoss(
                 self.actor,
                 self.value,
@@ -111,6 +155,9 @@ class _Agent(nn.Module):
                 gamma=self.gamma,
                 lmbda=self.lmbda,
                 imagine_subsample=self.imagine_subsample,
+                entropy_scale=self.entropy_scale,
+                slow_value=self.slow_value,
+                return_scale=self.return_scale,
             ),
             ValueLoss(self.value),
         )
@@ -165,7 +212,9 @@ def predict_open_loop(
 
 class PhysDreamerAgent(_Agent):
     """PhysDreamer (paper §3): environment RSSM driven by ``x``, the ``dynamics`` slot driven by
-    the action, reward from ``[S_env, sg(S_dyn)]`` (or ``[S_env, x]``)."""
+    the action, reward from ``[S_env, sg(S_dyn)]`` (or ``[S_env, x]``); ``velocity_reward``
+    "analytic" computes ``r_velocity`` from the imagined ``x_hat`` (``target_speed``: the
+    robot's). ``options``: the sizes and options of :class:`_Agent`."""
 
     def __init__(
         self,
@@ -173,27 +222,11 @@ class PhysDreamerAgent(_Agent):
         n_beams: int = 256,
         action_dim: int = 2,
         *,
-        env_stoch: int = 30,
-        env_deter: int = 300,
-        env_hidden: int = 300,
-        embed_dim: int | None = None,
-        cnn_depth: int = 32,
-        reward_layers: int = 2,
-        reward_units: int = 400,
-        value_layers: int = 3,
-        value_units: int = 400,
-        actor_layers: int = 4,
-        actor_units: int = 400,
-        init_std: float = 5.0,
-        free_nats_env: float = 3.0,
-        free_nats_dyn: float = 1.5,
         reward_input: str = "env_and_dyn",
-        horizon: int = 15,
-        gamma: float = 0.97,
-        lmbda: float = 0.95,
-        imagine_subsample: int | None = None,
+        velocity_reward: str = "learned",
+        target_speed: float = 1.0,
         x_hat_timing: str = "previous",
-        explore_noise: float = 0.3,
+        **options,
     ) -> None:
         if not isinstance(dynamics, DynamicsModel):
             raise TypeError(f"dynamics must be a DynamicsModel, got {type(dynamics).__name__}")
@@ -201,83 +234,29 @@ class PhysDreamerAgent(_Agent):
             dynamics,
             n_beams,
             action_dim,
-            env_stoch=env_stoch,
-            env_deter=env_deter,
-            env_hidden=env_hidden,
-            cnn_depth=cnn_depth,
-            reward_layers=reward_layers,
-            reward_units=reward_units,
-            value_layers=value_layers,
-            value_units=value_units,
-            actor_layers=actor_layers,
-            actor_units=actor_units,
-            init_std=init_std,
-            free_nats_env=free_nats_env,
             reward_input=reward_input,
-            horizon=horizon,
-            gamma=gamma,
-            lmbda=lmbda,
-            imagine_subsample=imagine_subsample,
+            velocity_reward=velocity_reward,
+            target_speed=target_speed,
             x_hat_timing=x_hat_timing,
-            explore_noise=explore_noise,
             embed_proprio=False,
-            embed_dim=embed_dim,
+            **options,
         )
-        self.free_nats_dyn = free_nats_dyn
 
 
 class DreamerAgent(_Agent):
     """The baselines: one RSSM over the laser, driven by the action (``dreamer``), with ``x``
-    appended to the laser embedding when ``use_proprio`` (``dreamer_proprio``)."""
+    appended to the laser embedding when ``use_proprio`` (``dreamer_proprio``). ``options``:
+    the sizes and options of :class:`_Agent` (no dynamics: no ``free_nats_dyn`` use)."""
 
     def __init__(
-        self,
-        n_beams: int = 256,
-        action_dim: int = 2,
-        *,
-        use_proprio: bool = False,
-        env_stoch: int = 30,
-        env_deter: int = 300,
-        env_hidden: int = 300,
-        embed_dim: int | None = None,
-        cnn_depth: int = 32,
-        reward_layers: int = 2,
-        reward_units: int = 400,
-        value_layers: int = 3,
-        value_units: int = 400,
-        actor_layers: int = 4,
-        actor_units: int = 400,
-        init_std: float = 5.0,
-        free_nats_env: float = 3.0,
-        horizon: int = 15,
-        gamma: float = 0.97,
-        lmbda: float = 0.95,
-        imagine_subsample: int | None = None,
-        explore_noise: float = 0.3,
+        self, n_beams: int = 256, action_dim: int = 2, *, use_proprio: bool = False, **options
     ) -> None:
         super().__init__(
-            None,
-            n_beams,
-            action_dim,
-            env_stoch=env_stoch,
-            env_deter=env_deter,
-            env_hidden=env_hidden,
-            cnn_depth=cnn_depth,
-            reward_layers=reward_layers,
-            reward_units=reward_units,
-            value_layers=value_layers,
-            value_units=value_units,
-            actor_layers=actor_layers,
-            actor_units=actor_units,
-            init_std=init_std,
-            free_nats_env=free_nats_env,
-            reward_input="env",
-            horizon=horizon,
-            gamma=gamma,
-            lmbda=lmbda,
-            imagine_subsample=imagine_subsample,
-            x_hat_timing="previous",
-            explore_noise=explore_noise,
-            embed_proprio=use_proprio,
-            embed_dim=embed_dim,
+            None, n_beams, action_dim, reward_input="env", embed_proprio=use_proprio, **options
         )
+
+
+def _check_sizes(**sizes: int) -> None:
+    bad = {k: v for k, v in sizes.items() if not (isinstance(v, int) and v >= 1)}
+    if bad:
+        raise ValueError(f"sizes must be positive integers, got {bad}")

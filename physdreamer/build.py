@@ -32,6 +32,8 @@ def build_agent(cfg: DictConfig, dynamics: nn.Module | None = None) -> nn.Module
     kwargs = {"n_beams": cfg.robot.n_beams, "action_dim": ACTION_DIM}
     if cfg.agent.uses_dynamics:
         kwargs["dynamics"] = dynamics if dynamics is not None else build_dynamics(cfg)
+        kwargs["target_speed"] = cfg.robot.target_speed
+        kwargs["velocity_reward"] = str(cfg.velocity_reward)
     return instantiate(cfg.agent.model, **kwargs)
 
 

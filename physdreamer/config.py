@@ -41,6 +41,11 @@ class LoggerBackend(Choice):
     none = "none"
 
 
+class VelocityReward(Choice):
+    learned = "learned"
+    analytic = "analytic"
+
+
 class CollectorBackend(Choice):
     direct = "direct"
     process = "process"
@@ -153,6 +158,9 @@ class Config:
     progress: bool | None = None  # tqdm bar; None = only when stdout is a TTY
     resume: str | None = None  # a run folder to continue (train mode)
     run_dir: str | None = None  # eval mode: the run folder to evaluate
+    # r_velocity in imagination: learned by the reward head (Dreamer v1), or analytic from the
+    # imagined velocity x_hat (agents with a dynamics slot; the baselines always learn it)
+    velocity_reward: VelocityReward = VelocityReward.learned
     robot: RobotConf = field(default_factory=RobotConf)
     perturbation: PerturbationConf = field(default_factory=PerturbationConf)
     agent: AgentConf = field(default_factory=AgentConf)
@@ -179,11 +187,25 @@ OmegaConf.register_new_resolver("resume_or", _resume_or, replace=True)
 register_configs()
 
 
+def accepted_kwargs(target: Any) -> dict[str, inspect.Parameter] | None:
+    """The keywords ``target`` accepts; a class whose ``__init__`` forwards ``**kwargs`` to its
+    bases accepts theirs too. None if it accepts anything."""
+    params: dict[str, inspect.Parameter] = {}
+    bases = [c.__init__ for c in target.__mro__ if "__init__" in vars(c)] if inspect.isclass(
+        target
+    ) else [target]
+    for function in bases:
+        own = inspect.signature(function).parameters
+        params |= {k: p for k, p in own.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
+        if not any(p.kind is p.VAR_KEYWORD for p in own.values()):
+            return params
+    return None
+
+
 def check_target_kwargs(node: DictConfig, where: str, provided: tuple[str, ...] = ()) -> None:
     """Fail early if a ``_target_`` node names a key its callable does not accept."""
-    target = get_method(node._target_)
-    params = inspect.signature(target).parameters
-    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+    params = accepted_kwargs(get_method(node._target_))
+    if params is None:
         return
     unknown = sorted(set(node.keys()) - {"_target_", *params} - set(provided))
     if unknown:
@@ -238,7 +260,7 @@ def validate(cfg: DictConfig) -> None:
     ):
         if OmegaConf.select(cfg, key) not in choices:
             raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")
-    built_in = ("dynamics", "n_beams", "action_dim")
+    built_in = ("dynamics", "n_beams", "action_dim", "target_speed", "velocity_reward")
     check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
     if cfg.agent.uses_dynamics:
         check_target_kwargs(cfg.dynamics.model, "dynamics.model")

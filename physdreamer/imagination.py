@@ -11,21 +11,22 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch import nn
 
-from physdreamer.models import TanhNormalActor
 from physdreamer.world_model import WorldModel
 
 
 def imagine(
-    start: TensorDictBase, actor: TanhNormalActor, world_model: WorldModel, horizon: int
+    start: TensorDictBase, actor: nn.Module, world_model: WorldModel, horizon: int
 ) -> TensorDict:
     """Imagine ``horizon`` steps from each latent of ``start [N]`` (``("env" | "dyn", "state" |
     "belief")``, and ``("dyn", "post_mean")``, whose decoding is the start's ``x_hat``).
 
     The actor reads stop-gradient features and samples (reparameterised), so gradients reach it
     only through the transitions, as in Dreamer v1. Returns a TensorDict ``[N, horizon]``:
-    ``"feature" [N, H, F]`` of the latents after each action, ``"action" [N, H, A]`` and, with a
-    dynamics slot, ``"proprio" [N, H, X]`` (their ``x_hat``).
+    ``"feature" [N, H, F]`` of the latents after each action, ``"action" [N, H, A]``, the
+    policy's ``"entropy" [N, H]`` where it acted and, with a dynamics slot, ``"proprio" [N, H,
+    X]`` (their ``x_hat``).
     """
     if horizon < 2:
         raise ValueError(f"horizon must be >= 2, got {horizon}")
@@ -40,17 +41,19 @@ def imagine(
     env_noise = torch.randn(horizon, num, world_model.env_rssm.state_dim, device=device)
     action_noise = torch.randn(horizon, num, actor.action_dim, device=device)
     feature = torch.cat(latent, -1)
-    features, actions, x_hats = [], [], []
+    features, actions, entropies, x_hats = [], [], [], []
     for h in range(horizon):
-        action = actor.sample(feature.detach(), action_noise[h])
+        action, entropy = actor.sample_with_entropy(feature.detach(), action_noise[h])
         latent, x_hat = world_model.imagine_step(latent, x_hat, action, env_noise[h])
         feature = torch.cat(latent, -1)
         features.append(feature)
         actions.append(action)
+        entropies.append(entropy)
         x_hats.append(x_hat)
     out = TensorDict(
         feature=torch.stack(features, 1),
         action=torch.stack(actions, 1),
+        entropy=torch.stack(entropies, 1),
         batch_size=[num, horizon],
     )
     if dynamics is not None:

@@ -18,7 +18,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from physdreamer.dynamics.learned import LearnedDynamics
-from physdreamer.losses import DynamicsLoss
+from physdreamer.losses import DynamicsLoss, KLOptions
 
 OPTIMIZERS = ("model", "dynamics", "actor", "value")
 
@@ -96,7 +96,7 @@ class Learner:
         if train_reward:
             model_params += list(world_model.reward_head.parameters())
         self.dynamics_loss = (
-            DynamicsLoss(dynamics, free_nats=agent.free_nats_dyn) if self.trains_dynamics else None
+            DynamicsLoss(dynamics, kl=agent.dynamics_kl) if self.trains_dynamics else None
         )
         self.params = {
             "model": model_params,
@@ -166,6 +166,12 @@ class Learner:
         """Value step on the imagined ``trajectory``."""
         losses = self.value_loss(trajectory)
         grad_norm = self._step("value", losses["loss_value"])
+        slow = self.agent.slow_value
+        if slow is not None:
+            with torch.no_grad():
+                torch._foreach_lerp_(
+                    list(slow.parameters()), self.params["value"], self.agent.slow_value_rate
+                )
         return dict(losses.items()) | {"grad_norm_value": grad_norm}
 
     def state_dict(self) -> dict:
@@ -196,13 +202,14 @@ def pretrain_dynamics(
     lr: float = 2e-4,
     grad_clip: float = 100.0,
     progress: bool = True,
-    free_nats: float = 1.5,
+    kl: KLOptions | None = None,
 ) -> list[dict[str, float]]:
     """Train ``dynamics`` alone for ``steps`` updates on slices drawn from ``sample()`` (replay of
-    any policy's data); returns each step's ``loss_dyn_kl`` / ``loss_dyn_reco``."""
+    any policy's data), its KL formed by ``kl`` (default: 1.5 free nats on the batch mean);
+    returns each step's ``loss_dyn_kl`` / ``loss_dyn_reco`` / ``kl_dyn``."""
     if not dynamics.trainable:
         raise ValueError("pretrain_dynamics needs a trainable (learned, not frozen) dynamics model")
-    loss = DynamicsLoss(dynamics, free_nats=free_nats)
+    loss = DynamicsLoss(dynamics, kl=kl)
     params = list(dynamics.parameters())
     optimizer = torch.optim.Adam(params, lr=lr)
     history = []

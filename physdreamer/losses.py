@@ -20,8 +20,8 @@ from torchrl.objectives import LossModule
 
 from physdreamer.data import check_finite
 from physdreamer.dynamics.learned import LearnedDynamics
+from physdreamer.heads import MSEHead
 from physdreamer.imagination import imagine
-from physdreamer.models import TanhNormalActor
 from physdreamer.world_model import (
     WorldModel,
     observed_sequence,
@@ -42,18 +42,76 @@ def gaussian_kl(
     return 0.5 * (var_ratio + mahalanobis - 1.0 - var_ratio.log()).sum(-1)
 
 
-def kl_free_nats(sequence: TensorDictBase, free_nats: float) -> torch.Tensor:
-    """``max(mean_{B,K} KL(post || prior), free_nats)`` of a filtered sequence (free nats on the
-    mean, as in Dreamer v1)."""
-    kl = gaussian_kl(
-        *(sequence.get(k) for k in ("post_mean", "post_std", "prior_mean", "prior_std"))
-    )
-    return kl.mean().clamp_min(free_nats)
+FREE_NATS_MODES = ("batch_mean", "per_step")
+
+
+@dataclass
+class KLOptions:
+    """How an RSSM's KL term is formed. ``free_nats``: the floor; ``mode``: "batch_mean" clamps
+    the mean over batch x time (Dreamer v1: once the mean is below the floor no prior gets a
+    gradient), "per_step" clamps each step's KL summed over latents (DreamerV3's free bits);
+    ``balance``: None for plain ``KL(post || prior)``, else ``balance`` weighs the prior's term
+    ``KL(sg(post) || prior)`` and ``1 - balance`` the posterior's ``KL(post || sg(prior))``
+    (DreamerV2's KL balancing), each with its own floor."""
+
+    free_nats: float = 3.0
+    mode: str = "batch_mean"
+    balance: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in FREE_NATS_MODES:
+            raise ValueError(
+                f"kl_free_mode must be one of {list(FREE_NATS_MODES)}, got {self.mode!r}"
+            )
+        if self.balance is not None and not 0.0 <= self.balance <= 1.0:
+            raise ValueError(f"kl_balance must be in [0, 1] or null, got {self.balance}")
+        if not self.free_nats >= 0:
+            raise ValueError(f"free nats must be >= 0, got {self.free_nats}")
+
+
+def kl_loss(sequence: TensorDictBase, options: KLOptions) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(loss, raw mean KL)`` of a filtered sequence (``post_* / prior_* [B, K, D]``)."""
+    post = sequence.get("post_mean"), sequence.get("post_std")
+    prior = sequence.get("prior_mean"), sequence.get("prior_std")
+
+    def floored(kl: torch.Tensor) -> torch.Tensor:
+        if options.mode == "per_step":
+            return kl.clamp_min(options.free_nats).mean()
+        return kl.mean().clamp_min(options.free_nats)
+
+    raw = gaussian_kl(*post, *prior)
+    if options.balance is None:
+        return floored(raw), raw.mean().detach()
+    prior_term = gaussian_kl(*(t.detach() for t in post), *prior)
+    post_term = gaussian_kl(*post, *(t.detach() for t in prior))
+    loss = options.balance * floored(prior_term) + (1 - options.balance) * floored(post_term)
+    return loss, raw.mean().detach()
 
 
 def gaussian_nll(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Unit-Gaussian negative log-likelihood without its constant, summed over the last dim."""
     return 0.5 * (prediction - target).square().sum(-1)
+
+
+class PercentileScale(nn.Module):
+    """DreamerV3's return scale ``S = max(1, P95 - P5)`` of the lambda-returns, the
+    percentiles tracked by an EMA of ``rate``; a module so that checkpoints keep it."""
+
+    def __init__(self, rate: float = 0.01, low: float = 0.05, high: float = 0.95) -> None:
+        super().__init__()
+        self.rate, self.quantiles = rate, torch.tensor([low, high])
+        self.register_buffer("range", torch.zeros(2))
+        self.register_buffer("initialised", torch.zeros((), dtype=torch.bool))
+
+    @torch.no_grad()
+    def update(self, returns: torch.Tensor) -> torch.Tensor:
+        """Track ``returns`` (any shape); returns the scale, a 0-d tensor (no sync)."""
+        values = returns.detach().reshape(-1).float()
+        current = torch.quantile(values, self.quantiles.to(values.device))
+        rate = torch.where(self.initialised, self.rate, 1.0)
+        self.range.lerp_(current, rate)
+        self.initialised.fill_(True)
+        return (self.range[1] - self.range[0]).clamp_min(1.0)
 
 
 def lambda_return(
@@ -95,7 +153,9 @@ def parameters_held_out(*modules: nn.Module) -> Iterator[None]:
 def _validated(batch: TensorDictBase, keys: dict[str, NestedKey]) -> TensorDict:
     """Check the ``set_keys`` entries of ``batch`` for NaN/inf, then return them under the
     canonical names the models read (``next_x`` -> ``("next", "x")``; ``is_init`` optional)."""
-    keys = {name: key for name, key in keys.items() if name != "is_init" or key in batch.keys(True)}
+    optional = ("is_init", "next_reward_distance")
+    present = batch.keys(True)
+    keys = {name: key for name, key in keys.items() if name not in optional or key in present}
     check_finite(batch, [key for name, key in keys.items() if name != "is_init"])
     out = TensorDict(batch_size=batch.batch_size, device=batch.device)
     for name, key in keys.items():
@@ -125,16 +185,21 @@ class WorldModelLoss(LossModule):
         next_laser: NestedKey = ("next", "laser")
         next_proprio: NestedKey = ("next", "proprio")
         next_reward: NestedKey = ("next", "reward")
+        next_reward_distance: NestedKey = ("next", "reward_distance")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
     def __init__(
-        self, world_model: WorldModel, *, free_nats: float = 3.0, train_env_model: bool = True
+        self,
+        world_model: WorldModel,
+        *,
+        kl: KLOptions | None = None,
+        train_env_model: bool = True,
     ) -> None:
         super().__init__()
         self.world_model = world_model
-        self.free_nats, self.train_env_model = free_nats, train_env_model
+        self.kl, self.train_env_model = kl or KLOptions(3.0), train_env_model
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -145,15 +210,16 @@ class WorldModelLoss(LossModule):
         with torch.set_grad_enabled(self.train_env_model and torch.is_grad_enabled()):
             latents = model.observe(batch)
             feature = model.feature(latents)
-            kl = kl_free_nats(latents["env"], self.free_nats)
-            laser = gaussian_nll(model.predict_laser(feature), model.laser_target(latents["laser"]))
-        reward = model.predict_reward(feature[:, 1:], latents["proprio"][:, 1:])
-        mask = latents["keep"][:, 1:].to(reward.dtype)
-        reward_nll = gaussian_nll(reward, batch.get(("next", "reward")))
+            kl, raw_kl = kl_loss(latents["env"], self.kl)
+            laser = model.laser_nll(feature, latents["laser"])
+        raw = model.reward_raw(feature[:, 1:], latents["proprio"][:, 1:])
+        mask = latents["keep"][:, 1:].to(raw.dtype)
+        reward_nll = model.reward_head.nll(raw, model.reward_target(batch))
         losses = TensorDict(
             loss_model_kl=kl,
             loss_model_reco=laser.mean(),
             loss_model_reward=(reward_nll * mask).sum() / mask.sum(),
+            kl_env=raw_kl,
         )
         return losses, latents.detach()
 
@@ -174,9 +240,9 @@ class DynamicsLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
-    def __init__(self, dynamics: LearnedDynamics, *, free_nats: float = 1.5) -> None:
+    def __init__(self, dynamics: LearnedDynamics, *, kl: KLOptions | None = None) -> None:
         super().__init__()
-        self.dynamics, self.free_nats = dynamics, free_nats
+        self.dynamics, self.kl = dynamics, kl or KLOptions(1.5)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -186,25 +252,30 @@ class DynamicsLoss(LossModule):
         proprio = observed_sequence(batch, "proprio")
         out = self.dynamics.observe(proprio, previous_sequence(batch, "action"), reset_mask(batch))
         sequence = TensorDict(out, batch_size=proprio.shape[:2])
+        kl, raw_kl = kl_loss(sequence, self.kl)
         return TensorDict(
-            loss_dyn_kl=kl_free_nats(sequence, self.free_nats),
+            loss_dyn_kl=kl,
             loss_dyn_reco=gaussian_nll(out["x_hat"], proprio).mean(),
+            kl_dyn=raw_kl,
         )
 
 
 class ActorLoss(LossModule):
-    """Dreamer v1 actor objective: ``-mean(discount * R_lambda)`` over imagined trajectories.
+    """Actor objective through imagined trajectories: ``-mean(discount * R_lambda / S) -
+    entropy_scale * mean(discount * H[pi])`` (Dreamer v1: ``S = 1``, no entropy term).
 
     Starts: every posterior latent ``k = 1..T`` of the world-model pass (``B x T`` of them, or a
     random ``imagine_subsample`` of them). With ``H`` imagined latents ``s_1..s_H``, reward and
     value are the heads' means on them, ``R`` (:func:`lambda_return`) covers ``s_1..s_{H-1}``
-    bootstrapped with ``v(s_H)``, and ``discount = gamma^t``. The world model (dynamics slot
-    included) is held out of the graph: gradients flow through it and none lands in it. The
-    value head is not held out, so that :class:`ValueLoss` reuses its predictions instead of
-    running it again: differentiate ``loss_actor`` w.r.t. the actor's parameters only (the
-    learner does, with ``torch.autograd.grad``). Returns ``(losses, trajectory [N, H - 1])`` with
-    ``"feature"``, ``"reward"`` (predicted), ``"state_value"`` (attached), ``"lambda_target"``
-    and ``"discount"``.
+    bootstrapped with ``v(s_H)``, and ``discount = gamma^t``. ``slow_value`` (an EMA copy of the
+    value, DreamerV2's slow target), if given, supplies the values in ``R``. ``return_scale``
+    (a :class:`PercentileScale`), if given, divides ``R`` by DreamerV3's ``max(1, P95 - P5)``.
+    The world model (dynamics slot included) is held out of the graph: gradients flow through it
+    and none lands in it. The value head is not held out, so that :class:`ValueLoss` reuses its
+    raw outputs instead of running it again: differentiate ``loss_actor`` w.r.t. the actor's
+    parameters only (the learner does, with ``torch.autograd.grad``). Returns ``(losses,
+    trajectory [N, H - 1])`` with ``"feature"``, ``"reward"`` (predicted), ``"state_value"``
+    (the value head's raw output, attached), ``"lambda_target"`` and ``"discount"``.
     """
 
     @dataclass
@@ -220,20 +291,25 @@ class ActorLoss(LossModule):
 
     def __init__(
         self,
-        actor: TanhNormalActor,
-        value: nn.Module,
+        actor: nn.Module,
+        value: MSEHead,
         world_model: WorldModel,
         *,
         horizon: int = 15,
         gamma: float = 0.97,
         lmbda: float = 0.95,
         imagine_subsample: int | None = None,
+        entropy_scale: float = 0.0,
+        slow_value: MSEHead | None = None,
+        return_scale: PercentileScale | None = None,
     ) -> None:
         super().__init__()
         self.actor, self.world_model = actor, world_model
         self.__dict__["value"] = value  # not registered twice: ValueLoss owns it
+        self.__dict__["slow_value"] = slow_value
+        self.__dict__["return_scale"] = return_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
-        self.imagine_subsample = imagine_subsample
+        self.imagine_subsample, self.entropy_scale = imagine_subsample, entropy_scale
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -255,24 +331,37 @@ class ActorLoss(LossModule):
             reward = model.predict_reward(
                 feature[:, :-1], None if proprio is None else proprio[:, :-1]
             )
-        value = self.value(feature)
+        raw_value = self.value(feature)
+        if self.slow_value is None:
+            value = self.value.predict(raw_value)
+        else:
+            value = self.slow_value.predict(self.slow_value(feature))
         returns = lambda_return(reward, value[:, :-1], value[:, -1], self.gamma, self.lmbda)
         steps = returns.shape[1]
         discount = self.gamma ** torch.arange(steps, device=returns.device, dtype=returns.dtype)
         discount = discount.reshape(1, steps, 1).expand_as(returns)
+        scale = 1.0 if self.return_scale is None else self.return_scale.update(returns)
+        entropy = trajectory["entropy"][:, :-1].unsqueeze(-1)
+        objective = discount * (returns / scale + self.entropy_scale * entropy)
         out = trajectory[:, :-1]
         out.set("reward", reward.detach())
-        out.set(keys.value, value[:, :-1])
+        out.set(keys.value, raw_value[:, :-1])
         out.set(keys.lambda_target, returns.detach())
         out.set(keys.discount, discount)
-        return TensorDict(loss_actor=-(discount * returns).mean()), out
+        losses = TensorDict(
+            loss_actor=-objective.mean(),
+            actor_entropy=entropy.detach().mean(),
+            return_scale=torch.as_tensor(scale).detach(),
+        )
+        return losses, out
 
 
 class ValueLoss(LossModule):
-    """Value regression on the imagined trajectory, ``mean(discount * 0.5 (v(s) - sg R)^2)``,
-    from the predictions :class:`ActorLoss` made (``"state_value"``): their graph also runs
-    through the imagination, so differentiate ``loss_value`` w.r.t. the value's parameters only
-    (this is Dreamer's ``v(sg s)``; the learner does it with ``torch.autograd.grad``)."""
+    """Value regression on the imagined trajectory, ``mean(discount * nll(v(s), sg R))`` with
+    the value head's likelihood (``heads.py``), from the raw outputs :class:`ActorLoss` made
+    (``"state_value"``): their graph also runs through the imagination, so differentiate
+    ``loss_value`` w.r.t. the value's parameters only (this is Dreamer's ``v(sg s)``; the
+    learner does it with ``torch.autograd.grad``)."""
 
     @dataclass
     class _AcceptedKeys:
@@ -285,7 +374,7 @@ class ValueLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
-    def __init__(self, value: nn.Module) -> None:
+    def __init__(self, value: MSEHead) -> None:
         super().__init__()
         self.value = value
 
@@ -294,5 +383,5 @@ class ValueLoss(LossModule):
 
     def forward(self, trajectory: TensorDictBase) -> TensorDict:
         keys = self.tensor_keys
-        squared = gaussian_nll(trajectory.get(keys.value), trajectory.get(keys.lambda_target))
-        return TensorDict(loss_value=(trajectory.get(keys.discount)[..., 0] * squared).mean())
+        nll = self.value.nll(trajectory.get(keys.value), trajectory.get(keys.lambda_target))
+        return TensorDict(loss_value=(trajectory.get(keys.discount)[..., 0] * nll).mean())

@@ -1,5 +1,6 @@
-"""Plain networks (they know nothing about tensordicts): the laser encoder and decoder, MLPs,
-the reward / value heads and the tanh-normal actor. Sizes default to DESIGN §4 (the paper).
+"""Plain networks (they know nothing about tensordicts): the laser encoder and decoder, MLPs
+and the actors (Dreamer v1's tanh-normal, DreamerV3's bounded normal). Sizes default to
+DESIGN §4 (the paper).
 
 Shapes: ``*B`` is any batch shape, ``L`` the number of beams, ``F`` a feature size.
 """
@@ -139,11 +140,89 @@ class TanhNormalActor(nn.Module):
 
     def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
         """Reparameterised sample ``[*B, A]``; ``noise`` (standard normal, ``[*B, A]``) if given."""
+        return self.sample_with_entropy(feature, noise)[0]
+
+    def sample_with_entropy(
+        self, feature: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A sample ``[*B, A]`` and a one-sample estimate of the policy's entropy ``[*B]``:
+        the pre-tanh Normal's entropy plus ``log |d tanh|`` at the sample."""
         mean, std = self(feature)
         if noise is None:
             noise = torch.randn_like(mean)
-        return torch.tanh(mean + std * noise)
+        action = torch.tanh(mean + std * noise)
+        log_det = torch.log1p(-action.square() + 1e-6)
+        return action, (std.log() + _NORMAL_ENTROPY + log_det).sum(-1)
 
     def mode(self, feature: torch.Tensor) -> torch.Tensor:
         """Deterministic action ``tanh(mean)`` ``[*B, A]``."""
         return torch.tanh(self(feature)[0])
+
+
+class BoundedNormalActor(nn.Module):
+    """DreamerV3's continuous actor: ``feature [*B, F]`` -> ``Normal(tanh(m), s)`` with
+    ``s = (max_std - min_std) sigmoid(x + 2) + min_std`` in ``[min_std, max_std]``; the mean's
+    output layer starts at ``0.01`` of its default scale (mean ~ 0, std ~ 0.9 at init).
+
+    A sample is not squashed: it is divided by ``stop_grad(max(1, |a|))``, so it lies in
+    ``[-1, 1]`` while its gradient keeps the unsquashed slope (DreamerV3 scales the RSSM's
+    action input this way); the mode is ``tanh(m)``.
+    """
+
+    def __init__(
+        self,
+        feature_dim: int,
+        action_dim: int,
+        layers: int = 4,
+        units: int = 400,
+        min_std: float = 0.1,
+        max_std: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if not 0 < min_std < max_std:
+            raise ValueError(f"need 0 < min_std < max_std, got {min_std}, {max_std}")
+        self.net = mlp(feature_dim, 2 * action_dim, layers, units)
+        with torch.no_grad():
+            self.net[-1].weight.mul_(0.01)
+            self.net[-1].bias.zero_()
+        self.action_dim, self.min_std, self.max_std = action_dim, min_std, max_std
+
+    def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mean, std)``, each ``[*B, A]``."""
+        mean, std = self.net(feature).chunk(2, dim=-1)
+        std = (self.max_std - self.min_std) * torch.sigmoid(std + 2.0) + self.min_std
+        return torch.tanh(mean), std
+
+    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Reparameterised sample in ``[-1, 1]`` ``[*B, A]`` (see class doc)."""
+        return self.sample_with_entropy(feature, noise)[0]
+
+    def sample_with_entropy(
+        self, feature: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A sample ``[*B, A]`` and the Normal's entropy ``[*B]``."""
+        mean, std = self(feature)
+        if noise is None:
+            noise = torch.randn_like(mean)
+        action = mean + std * noise
+        action = action / action.detach().abs().clamp_min(1.0)
+        return action, (std.log() + _NORMAL_ENTROPY).sum(-1)
+
+    def mode(self, feature: torch.Tensor) -> torch.Tensor:
+        """Deterministic action ``tanh(m)`` ``[*B, A]``."""
+        return self(feature)[0]
+
+
+_NORMAL_ENTROPY = 0.5 * math.log(2 * math.pi * math.e)
+ACTORS = ("tanh_normal", "bounded_normal")
+
+
+def make_actor(
+    kind: str, feature_dim: int, action_dim: int, layers: int, units: int, init_std: float
+) -> TanhNormalActor | BoundedNormalActor:
+    """The actor ``kind`` (one of :data:`ACTORS`); ``init_std`` is the tanh-normal's only."""
+    if kind == "tanh_normal":
+        return TanhNormalActor(feature_dim, action_dim, layers, units, init_std)
+    if kind == "bounded_normal":
+        return BoundedNormalActor(feature_dim, action_dim, layers, units)
+    raise ValueError(f"actor must be one of {list(ACTORS)}, got {kind!r}")

@@ -17,6 +17,7 @@ from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
 from physdreamer.environment import make_env, scripted_policy
 from physdreamer.learner import pretrain_dynamics
 from physdreamer.logging import MetricsLogger
+from physdreamer.losses import KLOptions
 from physdreamer.plots import learning_curves, proprio_prediction
 from physdreamer.runtime import progress, seed_everything
 
@@ -35,6 +36,16 @@ def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len:
     bar.close()
     save_replay(replay)
     return replay
+
+
+def dynamics_kl(agent: DictConfig) -> KLOptions:
+    """The dynamics KL of the agent config (free nats, mode, balance), as online training
+    forms it."""
+    return KLOptions(
+        agent.get("free_nats_dyn", 1.5),
+        agent.get("kl_free_mode", "batch_mean"),
+        agent.get("kl_balance", None),
+    )
 
 
 def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
@@ -56,6 +67,7 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
         lr=cfg.dynamics.lr,
         grad_clip=cfg.learner.grad_clip,
         progress=cfg.progress is not False,
+        kl=dynamics_kl(cfg.agent.model),
     )
     logger = MetricsLogger(run_dir, cfg)
     for i, metrics in enumerate(history, start=1):

@@ -26,13 +26,28 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
+from envs.shore_following import (
+    LASER_MAX_RANGE,
+    REVERSING_REWARD,
+    REVERSING_SPEED,
+)
 from physdreamer.dynamics.base import DynamicsModel
+from physdreamer.heads import MSEHead
 from physdreamer.models import LaserDecoder, LaserEncoder, inverse_range
 from physdreamer.rssm import RSSM, filter_sequence
 
 ENV_INPUTS = ("proprio", "action")
 REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
 X_HAT_TIMINGS = ("previous", "current")
+LASER_TARGETS = ("inverse", "range")
+VELOCITY_REWARDS = ("learned", "analytic")
+
+
+def velocity_reward(forward_speed: torch.Tensor, target_speed: float) -> torch.Tensor:
+    """The simulator's ``r_velocity`` (``envs.shore_following.velocity_reward``) in torch:
+    ``forward_speed [*B, 1]`` -> ``[*B, 1]``, differentiable."""
+    reward = 1.0 - (target_speed - forward_speed).abs() / target_speed
+    return torch.where(forward_speed <= REVERSING_SPEED, REVERSING_REWARD, reward)
 
 
 def reward_input_dim(
@@ -76,6 +91,11 @@ class WorldModel(nn.Module):
     "env_and_x" (``[S_env, x]``) or "env" (baselines). ``x_hat_timing``: in imagination the
     environment transition to ``k+1`` consumes ``x_hat_k`` ("previous", the paper's Eq. 3) or
     ``x_hat_{k+1}`` ("current"); ``x_hat`` is decoded from the dynamics prior's mean.
+    ``laser_target``: what the decoder reconstructs, "inverse" (``1/r - 0.5``, Dreamer v1's
+    input, nearly blind to distance at 10 m) or "range" (``r / r_max``), a Gaussian of std
+    ``laser_std``. ``velocity_reward``: "learned" (the reward head predicts ``r``) or
+    "analytic" (the head predicts ``r_distance``; ``r_velocity`` is computed from the imagined
+    ``x_hat`` with ``target_speed``, as the authors' later code does; needs a dynamics slot).
     """
 
     def __init__(
@@ -83,7 +103,7 @@ class WorldModel(nn.Module):
         encoder: LaserEncoder,
         env_rssm: RSSM,
         laser_decoder: LaserDecoder,
-        reward_head: nn.Module,
+        reward_head: MSEHead,
         dynamics: DynamicsModel | None,
         *,
         action_dim: int,
@@ -92,9 +112,19 @@ class WorldModel(nn.Module):
         embed_proprio: bool = False,
         reward_input: str = "env_and_dyn",
         x_hat_timing: str = "previous",
+        laser_target: str = "inverse",
+        laser_std: float = 1.0,
+        velocity_reward: str = "learned",
+        target_speed: float = 1.0,
     ) -> None:
         super().__init__()
         _check_choice("env_input", env_input, ENV_INPUTS)
+        _check_choice("laser_target", laser_target, LASER_TARGETS)
+        _check_choice("velocity_reward", velocity_reward, VELOCITY_REWARDS)
+        if velocity_reward == "analytic" and dynamics is None:
+            raise ValueError("velocity_reward='analytic' needs a dynamics slot (its x_hat)")
+        if not laser_std > 0 or not target_speed > 0:
+            raise ValueError(f"need laser_std > 0, target_speed > 0: {laser_std}, {target_speed}")
         _check_choice("reward_input", reward_input, REWARD_INPUTS)
         _check_choice("x_hat_timing", x_hat_timing, X_HAT_TIMINGS)
         baseline = dynamics is None
@@ -108,6 +138,8 @@ class WorldModel(nn.Module):
         self.action_dim, self.proprio_dim = action_dim, proprio_dim
         self.env_input, self.embed_proprio = env_input, embed_proprio
         self.reward_input, self.x_hat_timing = reward_input, x_hat_timing
+        self.laser_target_kind, self.laser_std = laser_target, laser_std
+        self.velocity_reward, self.target_speed = velocity_reward, target_speed
 
     @property
     def env_feature_dim(self) -> int:
@@ -134,8 +166,8 @@ class WorldModel(nn.Module):
         """``[S_env state, S_env belief, S_dyn state, S_dyn belief]`` ``[*B, feature_dim]``."""
         return torch.cat(self.latent_parts(latent), -1)
 
-    def predict_reward(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
-        """Mean reward ``[*B, 1]`` (a deterministic head) from ``feature [*B, F]`` and, for
+    def reward_raw(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
+        """The reward head's raw output (see ``heads.py``) from ``feature [*B, F]`` and, for
         ``reward_input="env_and_x"``, ``proprio [*B, X]``. In the world-model loss the dynamics
         features come from a no-grad filter, which is the ``sg(S_dyn)`` of DESIGN §4."""
         if self.reward_input == "env_and_dyn":
@@ -145,13 +177,36 @@ class WorldModel(nn.Module):
             return self.reward_head(env_feature)
         return self.reward_head(torch.cat([env_feature, proprio], -1))
 
+    def reward_target(self, batch: TensorDictBase) -> torch.Tensor:
+        """What the reward head learns ``[B, T, 1]``: ``r_{t+1}``, or its distance component
+        when the velocity reward is analytic."""
+        key = ("next", "reward" if self.velocity_reward == "learned" else "reward_distance")
+        if key not in batch.keys(True):
+            raise KeyError(f"velocity_reward={self.velocity_reward!r} needs {key} in the batch")
+        return batch.get(key).reshape(*batch.batch_size, 1)
+
+    def predict_reward(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
+        """Mean reward ``[*B, 1]`` (deterministic) of latents ``feature [*B, F]`` whose decoded
+        or observed proprio is ``proprio [*B, X]`` (None for the baselines)."""
+        reward = self.reward_head.predict(self.reward_raw(feature, proprio))
+        if self.velocity_reward == "analytic":
+            reward = reward + velocity_reward(proprio[..., :1], self.target_speed)
+        return reward
+
     def predict_laser(self, feature: torch.Tensor) -> torch.Tensor:
-        """Mean of ``1/r - 0.5`` ``[*B, L]`` from the environment part of ``feature``."""
+        """Mean of the laser target ``[*B, L]`` from the environment part of ``feature``."""
         return self.laser_decoder(feature[..., : self.env_feature_dim])
 
     def laser_target(self, laser: torch.Tensor) -> torch.Tensor:
-        """What :meth:`predict_laser` reconstructs: the encoder's view of ``laser [*B, L]``."""
+        """What :meth:`predict_laser` reconstructs from ``laser [*B, L]`` (ranges, m)."""
+        if self.laser_target_kind == "range":
+            return laser / LASER_MAX_RANGE
         return inverse_range(laser, self.encoder.min_range)
+
+    def laser_nll(self, feature: torch.Tensor, laser: torch.Tensor) -> torch.Tensor:
+        """Gaussian (std ``laser_std``) NLL of the scan without its constant, ``[*B]``."""
+        error = self.predict_laser(feature) - self.laser_target(laser)
+        return 0.5 * (error / self.laser_std).square().sum(-1)
 
     # ---- filtering ------------------------------------------------------------------------
     def _embed(self, laser: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:

@@ -6,11 +6,12 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.envs import GymEnv, InitTracker, TransformedEnv
+from torchrl.envs import InitTracker, TransformedEnv
 
 from physdreamer.agent import DreamerAgent, PhysDreamerAgent
 from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
 from physdreamer.dynamics.analytic import analytic_dynamics
+from physdreamer.environment import make_gym_env
 
 # The test models are small: one thread is as fast as two, and it avoids OpenMP's spin-wait
 # collapse (10x slower, measured) when the two cores are shared (pytest-xdist, other jobs).
@@ -49,7 +50,7 @@ def collect(robot: str, steps: int, seed: int = 0, hold: int = 10) -> TensorDict
     resets every 500 steps (the registered episode length)."""
     import envs  # noqa: F401  (registers the ids)
 
-    env = TransformedEnv(GymEnv(ENV_IDS[robot]), InitTracker())
+    env = TransformedEnv(make_gym_env(ENV_IDS[robot], {}), InitTracker())
     env.set_seed(seed)
     actions = iter(random_actions(steps, seed, hold))
 

@@ -32,7 +32,7 @@ def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, 
     batch = sim_batch(robot, batch=2, length=6)
     model_loss, actor_loss, value_loss = agent.losses()
     losses, latents = model_loss(batch)
-    assert set(losses.keys()) == {"loss_model_kl", "loss_model_reco", "loss_model_reward"}
+    assert set(losses.keys()) == {"loss_model_kl", "loss_model_reco", "loss_model_reward", "kl_env"}
     assert latents.batch_size == (2, 7)
     groups = {"env"} | ({"dyn"} if kind == "physdreamer" else set())
     assert groups <= set(latents.keys())
@@ -60,9 +60,12 @@ def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, 
         "grad_norm_model",
         "grad_norm_actor",
         "grad_norm_value",
+        "kl_env",
+        "actor_entropy",
+        "return_scale",
     }
     if slot == "learned":
-        expected |= {"loss_dyn_kl", "loss_dyn_reco"}
+        expected |= {"loss_dyn_kl", "loss_dyn_reco", "kl_dyn"}
     assert set(metrics) == expected and all(isinstance(v, float) for v in metrics.values())
     assert all(torch.isfinite(torch.tensor(v)) for v in metrics.values())
 
@@ -127,4 +130,4 @@ def test_agent_constructors_validate_their_inputs():
     with pytest.raises(ValueError, match="embed_dim"):
         DreamerAgent(embed_dim=512, env_deter=8, env_hidden=8, cnn_depth=4)
     agent = make_agent("physdreamer", "analytic", reward_input="env_and_x")
-    assert agent.world_model.reward_head[0].in_features == 24 + 6 + 3
+    assert agent.world_model.reward_head.net[0].in_features == 24 + 6 + 3

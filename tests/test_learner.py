@@ -11,6 +11,7 @@ from physdreamer.agent import predict_open_loop
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.dynamics import LearnedDynamics
 from physdreamer.learner import Learner, pretrain_dynamics
+from physdreamer.losses import KLOptions
 
 
 def snapshot(module: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -137,9 +138,10 @@ def pretrained_errors(
         updates,
         lr=5e-4,
         progress=False,
-        free_nats=free_nats,
+        kl=KLOptions(free_nats),
     )
-    assert len(history) == updates and set(history[0]) == {"loss_dyn_kl", "loss_dyn_reco"}
+    assert len(history) == updates
+    assert set(history[0]) == {"loss_dyn_kl", "loss_dyn_reco", "kl_dyn"}
     with torch.no_grad():
         return open_loop_errors(dynamics, test)
 

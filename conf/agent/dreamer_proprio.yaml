@@ -1,4 +1,5 @@
 # Dreamer with x concatenated to the laser embedding (the obvious stronger baseline).
+# Same sizes and options as conf/agent/physdreamer.yaml, less those of the dynamics slot.
 name: dreamer_proprio
 uses_dynamics: false
 model:
@@ -8,10 +9,27 @@ model:
   env_deter: 300
   env_hidden: 300
   cnn_depth: 32
+  embed_dim: null
+  reward_layers: 2
+  reward_units: 400
+  value_layers: 3
+  value_units: 400
+  actor_layers: 4
+  actor_units: 400
+  actor: tanh_normal
+  init_std: 5.0
+  reward_head: mse
+  value_head: mse
+  free_nats_env: 3.0
+  kl_free_mode: batch_mean
+  kl_balance: null
+  laser_target: inverse
+  laser_std: 1.0
   horizon: 15
   gamma: 0.97
   lmbda: 0.95
-  init_std: 5.0
-  free_nats_env: 3.0
   imagine_subsample: null
+  entropy_scale: 0.0
+  return_norm: false
+  slow_value_rate: 0.0
   explore_noise: 0.3

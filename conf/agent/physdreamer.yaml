@@ -1,4 +1,6 @@
-# PhysDreamer (the paper): environment RSSM over the laser driven by x, dynamics slot driven by the action.
+# PhysDreamer (the paper): environment RSSM over the laser driven by x, dynamics slot driven by the
+# action. Every size and option of physdreamer.agent._Agent is listed (values: the paper / Dreamer
+# v1); the CPU presets (conf/experiment/) override the learning options that make it learn here.
 name: physdreamer
 uses_dynamics: true
 model:
@@ -7,12 +9,30 @@ model:
   env_deter: 300
   env_hidden: 300
   cnn_depth: 32
-  reward_input: env_and_dyn   # or env_and_x: transfer then needs no reward retraining
+  embed_dim: null               # derived from n_beams and cnn_depth
+  reward_layers: 2
+  reward_units: 400
+  value_layers: 3
+  value_units: 400
+  actor_layers: 4
+  actor_units: 400
+  actor: tanh_normal            # tanh_normal (v1) | bounded_normal (DreamerV3)
+  init_std: 5.0                 # tanh_normal only
+  reward_head: mse              # mse (v1 unit Gaussian) | symlog | twohot
+  value_head: mse
+  free_nats_env: 3.0
+  free_nats_dyn: 1.5
+  kl_free_mode: batch_mean      # batch_mean (v1) | per_step (free bits)
+  kl_balance: null              # null (plain KL) | weight of the prior's term (DreamerV2: 0.8)
+  laser_target: inverse         # inverse (1/r - 0.5, v1) | range (r / r_max)
+  laser_std: 1.0
+  reward_input: env_and_dyn     # or env_and_x: transfer then needs no reward retraining
+  x_hat_timing: previous        # previous (paper Eq. 3) | current
   horizon: 15
   gamma: 0.97
   lmbda: 0.95
-  init_std: 5.0
-  free_nats_env: 3.0
-  free_nats_dyn: 1.5
-  imagine_subsample: null
+  imagine_subsample: null       # imagination starts per update (null: all B x T)
+  entropy_scale: 0.0
+  return_norm: false            # DreamerV3 percentile return scale
+  slow_value_rate: 0.0          # EMA rate of a slow value target (0: none)
   explore_noise: 0.3

@@ -1,14 +1,45 @@
 # @package _global_
-# What bare `python launch.py` runs: a short but meaningful PhysDreamer training on the Heron
-# (about 30 min on a 2-core CPU): 5 random prefill episodes, then 70 updates after each
-# episode from the 5th to the 15th = 770 updates. Paper sizes; train ratio 70 (paper: 100).
+# What bare `python launch.py` (`make run`) runs: PhysDreamer on the Heron, sized and tuned to
+# learn on a 2-core CPU. Networks of 128 units, 256 imagination starts per update, and the
+# DreamerV2/V3 fixes that make the Dreamer-v1 learner stable here (each one an agent option;
+# conf/agent/*.yaml lists the v1 values, experiment=paper keeps them all):
+#   bounded-normal actor + entropy 3e-4 + percentile return scale, two-hot reward and value heads,
+#   slow (EMA) value target, free bits per step with KL balancing, a distance-sensitive laser
+#   target, and r_velocity computed from the imagined velocity. The analytic slot by default.
+defaults:
+  - override /dynamics: analytic
+velocity_reward: analytic
+agent:
+  model:
+    env_deter: 128
+    env_hidden: 128
+    cnn_depth: 16
+    reward_layers: 2
+    reward_units: 128
+    value_layers: 2
+    value_units: 128
+    actor_layers: 2
+    actor_units: 128
+    imagine_subsample: 256
+    actor: bounded_normal
+    entropy_scale: 3.0e-4
+    return_norm: true
+    reward_head: twohot
+    value_head: twohot
+    slow_value_rate: 0.02
+    kl_free_mode: per_step
+    kl_balance: 0.8
+    free_nats_env: 1.0
+    laser_target: range
+    laser_std: 0.1
+    explore_noise: 0.0
 train:
-  env_steps: 7500
+  env_steps: 40000
   prefill_episodes: 5
-  updates_per_episode: 70
+  updates_per_episode: 100
   batch_size: 16
   seq_len: 50
-  eval_every_episodes: 5
+  eval_every_episodes: 2
   checkpoint_every_updates: 100
 eval:
   episodes: 3

@@ -120,7 +120,8 @@ class AnalyticHeronDynamics(AnalyticDynamics):
     ``ν̇_r = M⁻¹(B T − D(ν_r) ν_r)`` with T = (T_L, T_R) the lagged thrust, B the thruster
     allocation (surge T_L + T_R, yaw y_T (T_R − T_L)), ``D = k diag(linear + quadratic |ν_r|)``.
 
-    ``belief [*B, 4]`` = (slewed command L, R; lagged thrust L, R in N), plus, when a current is
+    ``belief [*B, 4]`` = (slewed command L, R; lagged thrust L, R as a fraction of the maximum
+    thrust, so that every feature the actor reads is of order 1), plus, when a current is
     modelled (``current_speed > 0``), the current's velocity in the body frame ``(c_u, c_v)``
     (``[*B, 6]``), which turns with ``−r h`` every substep. ``current_direction`` (rad) is the
     current's direction relative to the robot's heading at the start (``initial``): the model
@@ -151,12 +152,14 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         self.params = p
         self.has_current = current_speed > 0
         self.belief_dim = 6 if self.has_current else 4
-        self.thrust_map = PiecewiseLinear(p.thrust_cmd, p.thrust_newton)
+        max_thrust = max(abs(t) for t in p.thrust_newton)
+        self.thrust_map = PiecewiseLinear(p.thrust_cmd, [t / max_thrust for t in p.thrust_newton])
         self.turn = FrameTurn(3)
         self._slew = p.slew_per_substep
         self._alpha = lag_gain(p.thrust_lag)
         arm = p.thruster_y
-        self.register_buffer("allocation", torch.tensor([[1.0, 0.0, -arm], [1.0, 0.0, arm]]))
+        allocation = max_thrust * torch.tensor([[1.0, 0.0, -arm], [1.0, 0.0, arm]])
+        self.register_buffer("allocation", allocation)
         self.register_buffer("linear_damping", damping_scale * torch.tensor(p.linear_damping))
         self.register_buffer(
             "quadratic_damping", damping_scale * torch.tensor(p.quadratic_damping)

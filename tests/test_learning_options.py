@@ -1,0 +1,192 @@
+"""The learner's robust options (heads, actor, KL, return scale, slow value, analytic velocity
+reward, laser target), each against what it promises, and the learning test: on a small fixed
+problem the actor's imagined return rises and the reward head's error falls."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from conftest import make_agent
+from tensordict import TensorDict
+
+from envs.shore_following import velocity_reward as simulator_velocity_reward
+from physdreamer.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
+from physdreamer.imagination import imagine
+from physdreamer.learner import Learner
+from physdreamer.losses import KLOptions, PercentileScale, kl_loss
+from physdreamer.models import BoundedNormalActor, TanhNormalActor
+from physdreamer.world_model import velocity_reward
+
+#: the CPU preset's learning options (conf/experiment/quick.yaml)
+ROBUST = dict(
+    actor="bounded_normal",
+    entropy_scale=3e-4,
+    return_norm=True,
+    reward_head="twohot",
+    value_head="twohot",
+    slow_value_rate=0.02,
+    kl_free_mode="per_step",
+    kl_balance=0.8,
+    free_nats_env=1.0,
+    laser_target="range",
+    laser_std=0.1,
+    explore_noise=0.0,
+)
+
+
+def test_symlog_inverts_and_twohot_encodes_a_target_exactly():
+    x = torch.tensor([-500.0, -20.0, -0.3, 0.0, 0.7, 3.5, 117.0])
+    torch.testing.assert_close(symexp(symlog(x)), x)
+    head = TwoHotHead(4, 1, 8)
+    target = x.unsqueeze(-1)
+    # the two-hot distribution of a target predicts the target and is the nll's minimiser
+    logits = torch.full((len(x), len(head.bins)), -1e9)
+    above = torch.bucketize(x, head.bins)
+    below = above - 1
+    weight = (x - head.bins[below]) / (head.bins[above] - head.bins[below])
+    logits[torch.arange(len(x)), below] = torch.log(1 - weight).clamp_min(-1e9)
+    logits[torch.arange(len(x)), above] = torch.log(weight).clamp_min(-1e9)
+    torch.testing.assert_close(head.predict(logits), target, atol=1e-3, rtol=1e-4)
+    assert (head.nll(logits, target) <= head.nll(logits.roll(1, -1), target)).all()
+    # zero-initialised output: predicts exactly 0 for any input at first
+    assert head.predict(head(torch.randn(5, 4))).abs().max() < 1e-5
+
+
+@pytest.mark.parametrize("kind", ["mse", "symlog", "twohot"])
+def test_each_head_fits_a_wide_range_of_targets(kind):
+    torch.manual_seed(0)
+    head = make_head(kind, 1, 2, 64)
+    x = torch.linspace(-1, 1, 64).unsqueeze(-1)
+    target = torch.where(x > 0, 3.0 * x, -20.0 * x.square())  # the reward's range: -20 .. 3
+    optimizer = torch.optim.Adam(head.parameters(), lr=1e-2)
+    for _ in range(500):
+        loss = head.nll(head(x), target).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    error = (head.predict(head(x)) - target).abs().mean().item()
+    assert error < 0.5, error
+    assert isinstance(make_head("symlog", 1, 1, 4), SymlogHead)
+    with pytest.raises(ValueError, match="head must be one of"):
+        make_head("gaussian", 1, 1, 4)
+
+
+def test_bounded_normal_actor_starts_centred_and_keeps_gradients_at_the_bounds():
+    torch.manual_seed(0)
+    actor = BoundedNormalActor(8, 2, layers=2, units=32)
+    feature = torch.randn(4096, 8)
+    mean, std = actor(feature)
+    assert mean.abs().max() < 0.05 and 0.85 < std.mean() < 0.92
+    action, entropy = actor.sample_with_entropy(feature)
+    assert action.abs().max() <= 1.0 + 1e-6 and entropy.shape == (4096,)
+    saturated = (action.abs() > 0.999).float().mean()
+    # the v1 actor at init_std 5 puts most samples at the bounds with no gradient left
+    v1 = TanhNormalActor(8, 2, layers=2, units=32, init_std=5.0)
+    v1_action = v1.sample(feature)
+    assert saturated < 0.4 < (v1_action.abs() > 0.99).float().mean()
+    # a sample far outside the bounds is scaled back to them and keeps its gradient
+    beyond = actor.sample(torch.zeros(1, 8), torch.full((1, 2), 5.0))
+    assert beyond.abs().max().item() == pytest.approx(1.0)
+    grads = torch.autograd.grad(beyond.sum(), list(actor.parameters()), allow_unused=True)
+    assert sum(float(g.abs().sum()) for g in grads if g is not None) > 0
+    assert torch.equal(actor.mode(feature[:3]), mean[:3])
+
+
+def test_free_nats_per_step_and_balance_leave_the_prior_trained():
+    torch.manual_seed(0)
+    shape = (4, 10, 5)
+    prior_mean = torch.zeros(shape, requires_grad=True)
+    post_mean = torch.zeros(shape, requires_grad=True)
+    with torch.no_grad():
+        post_mean[:, :2] += 3.0  # two steps far above the floor, the rest at 0 KL
+    ones = torch.ones(shape)
+    sequence = TensorDict(
+        post_mean=post_mean, post_std=ones, prior_mean=prior_mean, prior_std=ones,
+        batch_size=shape[:2],
+    )
+    # the batch mean (4.5 nats) under a 5-nat floor: the v1 clamp gives the prior nothing
+    loss, raw = kl_loss(sequence, KLOptions(5.0, "batch_mean"))
+    assert raw.item() == pytest.approx(0.2 * 22.5) and loss.item() == 5.0
+    loss.backward()
+    assert prior_mean.grad.abs().sum() == 0
+    prior_mean.grad = post_mean.grad = None
+    kl_loss(sequence, KLOptions(5.0, "per_step"))[0].backward()
+    assert prior_mean.grad[:, :2].abs().sum() > 0 and prior_mean.grad[:, 2:].abs().sum() == 0
+    plain = prior_mean.grad.clone()
+    prior_mean.grad = post_mean.grad = None
+    kl_loss(sequence, KLOptions(5.0, "per_step", balance=0.8))[0].backward()
+    torch.testing.assert_close(prior_mean.grad, 0.8 * plain)
+    torch.testing.assert_close(post_mean.grad, -0.2 * plain)
+    with pytest.raises(ValueError, match="kl_free_mode"):
+        KLOptions(1.0, "mean")
+
+
+def test_percentile_scale_tracks_the_return_spread_and_never_goes_below_one():
+    scale = PercentileScale(rate=0.5)
+    returns = torch.linspace(-100, 100, 1001)
+    assert scale.update(returns).item() == pytest.approx(180.0)
+    assert scale.update(torch.zeros(10)).item() == pytest.approx(90.0)
+    assert PercentileScale().update(torch.full((10,), 0.3)).item() == 1.0
+
+
+def test_analytic_velocity_reward_equals_the_simulator():
+    speeds = np.linspace(-1.0, 3.0, 401, dtype=np.float32)
+    expected = np.array([simulator_velocity_reward(u, 0.8) for u in speeds])
+    got = velocity_reward(torch.from_numpy(speeds).unsqueeze(-1), 0.8).squeeze(-1).numpy()
+    np.testing.assert_allclose(got, expected, atol=1e-6)
+
+
+def test_slow_value_follows_the_value_at_its_rate(sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", **ROBUST)
+    slow_before = [p.clone() for p in agent.slow_value.parameters()]
+    Learner(agent).update(sim_batch(batch=2, length=8))
+    for before, slow, fast in zip(
+        slow_before, agent.slow_value.parameters(), agent.value.parameters(), strict=True
+    ):
+        torch.testing.assert_close(slow, before + 0.02 * (fast - before))
+    assert not any(p.requires_grad for p in agent.slow_value.parameters())
+
+
+def test_range_target_sees_distance_where_the_inverse_does_not(sim_batch):
+    agent = make_agent("physdreamer", "analytic", laser_target="range")
+    v1 = make_agent("physdreamer", "analytic")
+    laser = torch.tensor([[9.0, 10.0]])
+    range_gap = agent.world_model.laser_target(laser).diff().abs().item()
+    inverse_gap = v1.world_model.laser_target(laser).diff().abs().item()
+    assert range_gap == pytest.approx(0.05) and inverse_gap < 0.25 * range_gap
+    with pytest.raises(ValueError, match="velocity_reward"):
+        make_agent("dreamer", velocity_reward="analytic")
+
+
+@pytest.mark.parametrize("velocity", ["learned", "analytic"])
+def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, sim_batch):
+    """A sign error or a broken gradient path (reward -> imagination -> actor) fails this."""
+    torch.manual_seed(0)
+    agent = make_agent(
+        "physdreamer", "analytic", velocity_reward=velocity, horizon=10, **ROBUST
+    )
+    batch = sim_batch(batch=8, length=20)
+    learner = Learner(agent, actor_lr=1e-3, value_lr=1e-3, model_lr=3e-3)
+    initial_actor = copy.deepcopy(agent.actor)
+    history = [learner.update(batch) for _ in range(40)]
+    reward_first = np.mean([m["loss_model_reward"] for m in history[:3]])
+    reward_last = np.mean([m["loss_model_reward"] for m in history[-3:]])
+    assert reward_last < 0.7 * reward_first, (reward_first, reward_last)
+
+    def imagined_reward(actor: torch.nn.Module) -> float:
+        """Mean predicted reward of trajectories imagined by ``actor`` in the trained world
+        model, with fixed noise."""
+        torch.manual_seed(1)
+        with torch.no_grad():
+            latents = agent.losses()[0](batch)[1]
+            starts = latents[:, 1:].reshape(-1)
+            trajectory = imagine(starts, actor, agent.world_model, agent.horizon)
+            feature, proprio = trajectory["feature"], trajectory["proprio"]
+            return agent.world_model.predict_reward(feature, proprio).mean().item()
+
+    trained, initial = imagined_reward(agent.actor), imagined_reward(initial_actor)
+    assert trained > initial + 0.1, (initial, trained)
