@@ -3,11 +3,15 @@ analytic dynamics (``physdreamer.dynamics.analytic``). Values from DESIGN §3.""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 CONTROL_DT = 1.0 / 12.0  # s, one agent step
 SUBSTEPS = 5  # physics substeps per control step
 SUBSTEP_DT = CONTROL_DT / SUBSTEPS  # 1/60 s
+# The substep integrates damping explicitly: the Heron's yaw rate diverges once
+# SUBSTEP_DT * N_r * damping_scale / I_z > 2, i.e. damping_scale > ~200.
+MAX_DAMPING_SCALE = 50.0
 
 
 @dataclass(frozen=True)
@@ -62,9 +66,15 @@ class Perturbation:
     laser_dropout: float = 0.0  # probability that a beam returns max range
 
     def __post_init__(self) -> None:
-        for name in ("damping_scale",):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("damping_scale", "current_speed", "proprio_noise", "laser_noise",
+                     "laser_dropout"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
+        if not 0 < self.damping_scale <= MAX_DAMPING_SCALE:
+            raise ValueError(
+                f"damping_scale must be in (0, {MAX_DAMPING_SCALE:g}], got {self.damping_scale} "
+                f"(the explicit 1/{round(1 / SUBSTEP_DT)} s physics substep diverges above ~200)"
+            )
         for name in ("current_speed", "proprio_noise", "laser_noise"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

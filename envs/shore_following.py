@@ -28,6 +28,7 @@ LASER_MIN_RANGE = 0.3  # m
 LASER_MAX_RANGE = 20.0  # m
 PROPRIO_LIMIT = 5.0  # |u|, |v|, |r| bound of the observation space
 DISTANCE_REWARD_FLOOR = -20.0
+TARGET_DISTANCE = 10.0  # m, the default ``target_distance``
 REVERSING_SPEED = -0.25  # m/s; below it the velocity reward is REVERSING_REWARD
 REVERSING_REWARD = -0.625
 LAKE_KINDS = ("random", "evaluation", "held_out")
@@ -81,7 +82,7 @@ class ShoreFollowingEnv(gym.Env):
         n_beams: int = 256,
         lake: str | Lake = "random",
         lake_seed: int | None = None,
-        target_distance: float = 10.0,
+        target_distance: float = TARGET_DISTANCE,
         target_speed: float | None = None,
         damping_scale: float = 1.0,
         current_speed: float = 0.0,
@@ -106,7 +107,8 @@ class ShoreFollowingEnv(gym.Env):
                  target_speed)
         _require(current_direction is None or math.isfinite(current_direction),
                  "current_direction", "None or a finite angle in rad", current_direction)
-        _require(spawn_lateral >= 0, "spawn_lateral", ">= 0", spawn_lateral)
+        _require(math.isfinite(spawn_lateral) and spawn_lateral >= 0, "spawn_lateral",
+                 "finite and >= 0", spawn_lateral)
         _require(render_mode in (None, *self.metadata["render_modes"]), "render_mode",
                  f"None or one of {self.metadata['render_modes']}", render_mode)
         self.perturbation = Perturbation(

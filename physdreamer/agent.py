@@ -66,6 +66,7 @@ class _Agent(nn.Module):
         reward_input: str = "env",
         velocity_reward: str = "learned",
         target_speed: float = 1.0,
+        distance_reward: str = "learned",
         horizon: int = 15,
         gamma: float = 0.97,
         lmbda: float = 0.95,
@@ -123,6 +124,7 @@ class _Agent(nn.Module):
             laser_std=laser_std,
             velocity_reward=velocity_reward,
             target_speed=target_speed,
+            distance_reward=distance_reward,
         )
         feature = self.world_model.feature_dim
         self.actor = make_actor(actor, feature, action_dim, actor_layers, actor_units, init_std)
@@ -208,6 +210,22 @@ def predict_open_loop(
         state, _, _, belief = dynamics.prior_step(state, belief, action[:, k])
         predictions.append(dynamics.decode(state, belief))
     return torch.stack(predictions, 1), proprio[:, observed : observed + horizon]
+
+
+def open_loop_errors(
+    dynamics: DynamicsModel, batch: TensorDictBase, observed: int = 5, horizon: int = 45
+) -> dict[str, float]:
+    """Fig. 2 in numbers: mean absolute error of the open-loop prediction
+    (:func:`predict_open_loop`) per proprio component (``model_u``, ``model_v``, ``model_r``)
+    and of constant velocity, the last observed ``x`` held (``constant_u`` ...)."""
+    with torch.no_grad():
+        predicted, truth = predict_open_loop(dynamics, batch, observed, horizon)
+    constant = batch.get("proprio")[:, observed - 1 : observed].expand_as(truth)
+    out = {}
+    for name, guess in (("model", predicted), ("constant", constant)):
+        error = (guess - truth).abs().mean((0, 1))
+        out |= {f"{name}_{c}": float(e) for c, e in zip("uvr", error, strict=True)}
+    return out
 
 
 class PhysDreamerAgent(_Agent):

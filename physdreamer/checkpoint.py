@@ -9,6 +9,7 @@ The file is a plain ``torch.save`` dict loadable with ``weights_only=True``::
 
 from __future__ import annotations
 
+import glob
 import os
 import random
 import tempfile
@@ -52,7 +53,8 @@ def save_checkpoint(
     meta: Mapping[str, Any],
 ) -> None:
     """Write everything needed to resume to ``path`` atomically: either the old file stays or
-    the complete new one replaces it; a failed save leaves no temp file behind."""
+    the complete new one replaces it; a failed save leaves no temp file behind, and a
+    successful one removes the ``.<name>.*.tmp`` files that killed saves left."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -72,6 +74,9 @@ def save_checkpoint(
     except BaseException:
         os.unlink(tmp_name)
         raise
+    # a save killed mid-write (SIGKILL, power loss) could not remove its temp file
+    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        stale.unlink(missing_ok=True)
 
 
 def _check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path) -> None:

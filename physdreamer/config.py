@@ -9,6 +9,8 @@ checked by the constructor they target when ``validate`` instantiates nothing bu
 from __future__ import annotations
 
 import inspect
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -16,7 +18,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.utils import get_method
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 EPISODE_STEPS = 500  # max_episode_steps of the registered simulator ids
 
@@ -142,7 +144,10 @@ class EvalConf:
 
 @dataclass
 class PretrainConf:
-    policy: str = "scripted"  # scripted | random
+    # mixed: the scripted controller with half of its 25-step segments replaced by a held
+    # uniform random action (covers the actions an actor takes); scripted | noisy (scripted +
+    # N(0, 0.3) on the actions) | random
+    policy: str = "mixed"
     env_steps: int = 20_000
     updates: int = 3_000
     batch_size: int = 16
@@ -156,7 +161,10 @@ class Config:
     device: str = "auto"  # auto | cpu | cuda
     threads: int = 2  # torch intra-op threads of updates (acting runs on one)
     progress: bool | None = None  # tqdm bar; None = only when stdout is a TTY
-    resume: str | None = None  # a run folder to continue (train mode)
+    resume: str | None = None  # a run folder to continue (train mode); it must exist
+    # a run folder with a replay but no checkpoint.pt is refused (its replay is kept); true
+    # discards that replay and the metrics and trains afresh there (no effect with a checkpoint)
+    resume_fresh: bool = False
     run_dir: str | None = None  # eval mode: the run folder to evaluate
     # r_velocity in imagination: learned by the reward head (Dreamer v1), or analytic from the
     # imagined velocity x_hat (agents with a dynamics slot; the baselines always learn it)
@@ -180,7 +188,20 @@ def register_configs() -> None:
 
 
 def _resume_or(resume: str | None, fresh: str) -> str:
-    return resume if resume else fresh
+    """``hydra.run.dir``: the run folder ``resume`` (which must exist), else ``fresh``.
+
+    Hydra resolves it before it creates the folder, so a typo'd ``resume=`` exits here instead
+    of starting a new run at that path. SystemExit, like launch.py's config errors: Hydra would
+    bury any other exception raised here in a long traceback."""
+    if not resume:
+        return fresh
+    if not Path(resume).is_dir():
+        raise SystemExit(f"config error: resume={resume}: no such run folder")
+    if not (Path(resume) / ".hydra" / "config.yaml").is_file():
+        raise SystemExit(
+            f"config error: resume={resume} is not a physdreamer run folder (no .hydra/config.yaml)"
+        )
+    return resume
 
 
 OmegaConf.register_new_resolver("resume_or", _resume_or, replace=True)
@@ -234,8 +255,52 @@ def _missing_keys(node: DictConfig, prefix: str = ""):
                 yield from _missing_keys(child, f"{prefix}{key}.")
 
 
+def _floats(node: DictConfig | ListConfig, prefix: str = "") -> Iterator[tuple[str, float]]:
+    """Dotted keys and values of every float in ``node``; ``???`` values and interpolations
+    are left out (an interpolation's source is checked where it is set)."""
+    keys = node.keys() if isinstance(node, DictConfig) else range(len(node))
+    for key in keys:
+        if OmegaConf.is_missing(node, key) or OmegaConf.is_interpolation(node, key):
+            continue
+        value = node[key]
+        if isinstance(value, DictConfig | ListConfig):
+            yield from _floats(value, f"{prefix}{key}.")
+        elif isinstance(value, float):
+            yield f"{prefix}{key}", value
+
+
+#: (dotted key, lower bound, whether the bound itself is allowed)
+_BOUNDS = (
+    ("seed", 0, True),
+    ("threads", 1, True),
+    ("train.env_steps", 0, False),
+    ("train.batch_size", 1, True),
+    ("train.seq_len", 1, True),
+    ("train.updates_per_episode", 0, True),
+    ("train.eval_every_episodes", 1, True),
+    ("train.checkpoint_every_updates", 1, True),
+    ("eval.episodes", 1, True),
+    ("learner.model_lr", 0, False),
+    ("learner.actor_lr", 0, False),
+    ("learner.value_lr", 0, False),
+    ("learner.grad_clip", 0, False),
+)
+
+
+def _check_numbers(cfg: DictConfig) -> None:
+    """Every float finite, and the counts, rates and limits of ``_BOUNDS`` in range."""
+    for key, value in _floats(cfg):
+        if not math.isfinite(value):
+            raise ValueError(f"{key} must be finite, got {value}")
+    for key, bound, inclusive in _BOUNDS:
+        value = OmegaConf.select(cfg, key)
+        if not (value >= bound if inclusive else value > bound):
+            raise ValueError(f"{key} must be {'>=' if inclusive else '>'} {bound}, got {value}")
+
+
 def validate(cfg: DictConfig) -> None:
     """Checks that need the whole config; raises ValueError naming the problem."""
+    _check_numbers(cfg)
     if cfg.mode == Mode.eval:
         if not cfg.run_dir:
             raise ValueError("mode=eval needs run_dir=<a run folder under outputs/>")
@@ -255,7 +320,7 @@ def validate(cfg: DictConfig) -> None:
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (
-        ("pretrain.policy", ("scripted", "random")),
+        ("pretrain.policy", ("scripted", "mixed", "noisy", "random")),
         ("eval.lake", ("evaluation", "random", "held_out")),
     ):
         if OmegaConf.select(cfg, key) not in choices:

@@ -67,17 +67,49 @@ def make_env(
 class ScriptedPolicy(TensorDictModuleBase):
     """The simulator's scripted shore-following controller as a TorchRL policy: reads
     ``laser``, ``proprio`` and ``is_init`` (resets its integrator), writes ``action``.
-    A reference line in plots and a data-collection policy for dynamics pretraining."""
+    A reference line in plots and a data-collection policy for dynamics pretraining.
+
+    ``random_segments`` > 0 makes it a data-collection mix: the episode is cut into segments
+    of ``segment`` steps, and each segment, with that probability, holds one uniform random
+    action instead of following the controller, so the data cover the whole action space
+    (spins, stops, reversing, full thrust) and the transitions back to cruising.
+    ``action_noise``: std of Gaussian noise added to the controller's actions (clipped)."""
 
     in_keys = ["laser", "proprio", "is_init"]
     out_keys = ["action"]
 
-    def __init__(self, robot: str, angles: np.ndarray, target_speed: float | None = None):
+    def __init__(
+        self,
+        robot: str,
+        angles: np.ndarray,
+        target_speed: float | None = None,
+        random_segments: float = 0.0,
+        segment: int = 25,
+        seed: int = 0,
+        action_noise: float = 0.0,
+    ):
         super().__init__()
         from envs.controllers import ShoreFollowingController
 
+        if not 0.0 <= random_segments <= 1.0 or segment < 1:
+            raise ValueError(f"need random_segments in [0, 1], segment >= 1: {random_segments}")
         self._make = partial(ShoreFollowingController, robot, angles, target_speed=target_speed)
         self._controllers: list = []
+        self.random_segments, self.segment = random_segments, segment
+        self.action_noise = action_noise
+        self._rng = np.random.default_rng(seed)
+        self._steps: list[int] = []
+        self._held: list[np.ndarray | None] = []
+
+    def _random_override(self, i: int, is_init: bool) -> np.ndarray | None:
+        """The held random action of env ``i`` for this step, or None (follow the controller)."""
+        if is_init:
+            self._steps[i] = 0
+        if self._steps[i] % self.segment == 0:
+            random = self._rng.random() < self.random_segments
+            self._held[i] = self._rng.uniform(-1, 1, 2).astype(np.float32) if random else None
+        self._steps[i] += 1
+        return self._held[i]
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         laser = td["laser"].reshape(-1, td["laser"].shape[-1]).cpu().numpy()
@@ -85,17 +117,36 @@ class ScriptedPolicy(TensorDictModuleBase):
         is_init = td["is_init"].reshape(-1).cpu().numpy()
         while len(self._controllers) < len(laser):
             self._controllers.append(self._make())
+            self._steps.append(0)
+            self._held.append(None)
         actions = np.empty((len(laser), 2), dtype=np.float32)
         for i, controller in enumerate(self._controllers[: len(laser)]):
             if is_init[i]:
                 controller.reset()
             actions[i] = controller.act(laser[i], proprio[i])
+            if self.action_noise > 0:
+                noise = self._rng.normal(0.0, self.action_noise, 2)
+                actions[i] = np.clip(actions[i] + noise, -1.0, 1.0)
+            if self.random_segments > 0:
+                held = self._random_override(i, bool(is_init[i]))
+                if held is not None:
+                    actions[i] = held
         td["action"] = torch.from_numpy(actions).reshape(*td.batch_size, 2).to(td.device)
         return td
 
 
-def scripted_policy(robot: DictConfig) -> ScriptedPolicy:
-    """The scripted controller of ``robot``, for the simulator's beam layout."""
+def scripted_policy(
+    robot: DictConfig, random_segments: float = 0.0, seed: int = 0, action_noise: float = 0.0
+) -> ScriptedPolicy:
+    """The scripted controller of ``robot``, for the simulator's beam layout (with random
+    segments: see :class:`ScriptedPolicy`)."""
     from envs.lidar import beam_angles
 
-    return ScriptedPolicy(robot.name, beam_angles(robot.n_beams), target_speed=robot.target_speed)
+    return ScriptedPolicy(
+        robot.name,
+        beam_angles(robot.n_beams),
+        target_speed=robot.target_speed,
+        random_segments=random_segments,
+        seed=seed,
+        action_noise=action_noise,
+    )

@@ -16,7 +16,8 @@ FIELDS = ("step", "updates", "name", "value")
 
 class MetricsLogger:
     """Append-only metrics of one run; ``rows`` is stored in checkpoints so a resume can
-    drop what was logged after the last checkpoint (no duplicated rows)."""
+    drop what was logged after the last checkpoint (``keep_rows``: no duplicated rows). The
+    header is on disk as soon as the logger exists; a file without one gets it back."""
 
     def __init__(self, run_dir: str | Path, cfg: DictConfig, keep_rows: int | None = None):
         self.path = Path(run_dir) / "metrics.csv"
@@ -25,21 +26,24 @@ class MetricsLogger:
         self._wandb = None
         if not self.enabled:
             return
-        if keep_rows is not None and self.path.exists():
-            self._truncate(keep_rows)
-        new = not self.path.exists()
+        rows = self._existing_rows()[:keep_rows]  # keep_rows None: all of them
+        with open(self.path, "w", newline="") as file:  # the header first, flushed at once
+            csv.writer(file).writerow(FIELDS)
+            file.writelines(rows)
+        self.rows = len(rows)
         self._file = open(self.path, "a", newline="")
         self._writer = csv.writer(self._file)
-        if new:
-            self._writer.writerow(FIELDS)
-        else:
-            self.rows = sum(1 for _ in read_metrics(self.path))
         if cfg.logger.backend == "wandb":
             self._wandb = _wandb_logger(Path(run_dir), cfg)
 
-    def _truncate(self, keep_rows: int) -> None:
-        lines = self.path.read_text().splitlines(keepends=True)
-        self.path.write_text("".join(lines[: keep_rows + 1]))
+    def _existing_rows(self) -> list[str]:
+        """The data lines already in the file, without its header (a run killed before its
+        first flush left none, or no header)."""
+        if not self.path.exists():
+            return []
+        with open(self.path, newline="") as file:
+            lines = file.read().splitlines(keepends=True)
+        return lines[1:] if lines and _is_header(lines[0]) else lines
 
     def log(self, metrics: Mapping[str, float], step: int, updates: int) -> None:
         """Write one value per name at ``step`` env steps and ``updates`` world-model updates."""
@@ -57,17 +61,23 @@ class MetricsLogger:
             self._file.close()
 
 
+def _is_header(line: str) -> bool:
+    return line.rstrip("\r\n") == ",".join(FIELDS)
+
+
 def read_metrics(path: str | Path) -> list[dict]:
-    """Rows of a ``metrics.csv`` as dicts with numeric step, updates and value."""
+    """Rows of a ``metrics.csv`` as dicts with numeric step, updates and value (an empty file,
+    or one without its header, reads too)."""
     with open(path, newline="") as f:
         return [
             {
-                "step": int(r["step"]),
-                "updates": int(r["updates"]),
-                "name": r["name"],
-                "value": float(r["value"]),
+                "step": int(r[0]),
+                "updates": int(r[1]),
+                "name": r[2],
+                "value": float(r[3]),
             }
-            for r in csv.DictReader(f)
+            for r in csv.reader(f)
+            if r and tuple(r) != FIELDS
         ]
 
 

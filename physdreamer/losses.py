@@ -153,7 +153,7 @@ def parameters_held_out(*modules: nn.Module) -> Iterator[None]:
 def _validated(batch: TensorDictBase, keys: dict[str, NestedKey]) -> TensorDict:
     """Check the ``set_keys`` entries of ``batch`` for NaN/inf, then return them under the
     canonical names the models read (``next_x`` -> ``("next", "x")``; ``is_init`` optional)."""
-    optional = ("is_init", "next_reward_distance")
+    optional = ("is_init", "next_reward_distance", "next_reward_velocity")
     present = batch.keys(True)
     keys = {name: key for name, key in keys.items() if name not in optional or key in present}
     check_finite(batch, [key for name, key in keys.items() if name != "is_init"])
@@ -186,6 +186,7 @@ class WorldModelLoss(LossModule):
         next_proprio: NestedKey = ("next", "proprio")
         next_reward: NestedKey = ("next", "reward")
         next_reward_distance: NestedKey = ("next", "reward_distance")
+        next_reward_velocity: NestedKey = ("next", "reward_velocity")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys

@@ -28,7 +28,8 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def learning_curves(metrics_csv: str | Path, path: str | Path) -> Path:
-    """Train losses against updates (left) and eval reward components against env steps."""
+    """Train losses against updates (left) and eval reward components against env steps;
+    a panel with nothing to show (no train or no eval rows yet) stays empty."""
     series: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for row in read_metrics(metrics_csv):
         x = row["updates"] if row["name"].startswith("train/") else row["step"]
@@ -42,12 +43,13 @@ def learning_curves(metrics_csv: str | Path, path: str | Path) -> Path:
     ax_l.set(xlabel="updates", ylabel="loss", title="training losses")
     if losses:
         ax_l.legend(fontsize=7)
+    evals = [name for name in evals if series.get(name)]
     for name in evals:
-        if series.get(name):
-            x, y = zip(*series[name], strict=True)
-            ax_e.plot(x, y, marker="o", label=name.removeprefix("eval/"))
+        x, y = zip(*series[name], strict=True)
+        ax_e.plot(x, y, marker="o", label=name.removeprefix("eval/"))
     ax_e.set(xlabel="env steps", ylabel="reward (mean after warm-up)", title="evaluation")
-    ax_e.legend(fontsize=8)
+    if evals:
+        ax_e.legend(fontsize=8)
     return _save(fig, path)
 
 

@@ -21,11 +21,20 @@ from physdreamer.losses import KLOptions
 from physdreamer.plots import learning_curves, proprio_prediction
 from physdreamer.runtime import progress, seed_everything
 
+#: data-collection policies of ``pretrain.policy`` (None: TorchRL's uniform random policy)
+POLICIES = {
+    "scripted": lambda robot, seed: scripted_policy(robot),
+    "mixed": lambda robot, seed: scripted_policy(robot, random_segments=0.5, seed=seed),
+    "noisy": lambda robot, seed: scripted_policy(robot, action_noise=0.3, seed=seed),
+    "random": lambda robot, seed: None,
+}
+
 
 def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len: int):
-    """A replay of ``steps`` env steps of the ``pretrain.policy`` on ``cfg.robot``."""
+    """A replay of ``steps`` env steps of the ``pretrain.policy`` (:data:`POLICIES`) on
+    ``cfg.robot``, on random lakes drawn from ``cfg.seed``."""
     replay = make_replay(folder, max(steps, seq_len), seq_len, batch_size)
-    policy = scripted_policy(cfg.robot) if cfg.pretrain.policy == "scripted" else None
+    policy = POLICIES[str(cfg.pretrain.policy)](cfg.robot, cfg.seed)
     env_fn = partial(make_env, cfg.robot, cfg.perturbation, seed=cfg.seed)
     collector = Collector(env_fn, policy, frames_per_batch=500, total_frames=steps)
     bar = progress(steps, f"collect ({cfg.pretrain.policy})", cfg.progress)

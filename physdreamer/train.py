@@ -4,6 +4,7 @@ schedule] → imagine → update actor and value → evaluate → checkpoint. Re
 from __future__ import annotations
 
 import shutil
+import time
 from functools import partial
 from pathlib import Path
 
@@ -106,16 +107,32 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
     )
 
 
+def discard_orphan_replay(run: Run, fresh: bool) -> None:
+    """A replay with data but no checkpoint (deleted, or the run died before its first one)
+    cannot be resumed: refuse, keeping it, unless ``fresh`` (``resume_fresh=true``) says to
+    delete it (the metrics restart too: there are no checkpointed rows to keep)."""
+    if not fresh:
+        raise FileNotFoundError(
+            f"{run.root} has a replay but no checkpoint.pt (deleted, or the run died before its "
+            f"first checkpoint), so it cannot be resumed; the replay was left untouched. Restore "
+            f"checkpoint.pt, or rerun with resume_fresh=true to discard {run.replay} and the "
+            f"metrics and train afresh in this folder, or start a new run folder"
+        )
+    print(f"[physdreamer] resume_fresh: discarding {run.replay} and the metrics, training afresh")
+    shutil.rmtree(run.replay)
+
+
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     """Train ``cfg.agent`` online on ``cfg.robot`` under ``cfg.perturbation``; returns the last
-    evaluation. Continues from ``run_dir/checkpoint.pt`` when there is one."""
+    evaluation. Continues from ``run_dir/checkpoint.pt`` when there is one; a replay without
+    one is refused unless ``cfg.resume_fresh`` (:func:`discard_orphan_replay`)."""
     run = Run(run_dir)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
     agent = build_agent(cfg).to(device)
     learner = build_learner(cfg, agent)
     meta = checkpoint_meta(cfg)
-    counters = {"env_steps": 0, "episodes": 0, "metrics_rows": 0}
+    counters = {"env_steps": 0, "episodes": 0, "metrics_rows": 0, "wall_s": 0}
     t = cfg.train
     if run.checkpoint.exists():
         counters = load_checkpoint(
@@ -130,13 +147,19 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
             f"{learner.num_updates} updates, {len(replay)} replay steps"
         )
     else:
-        if run.replay.exists():  # died before its first checkpoint: nothing to resume from
-            print(f"[physdreamer] {run.root} has a replay but no checkpoint: starting afresh")
-            shutil.rmtree(run.replay)
+        if run.replay.is_dir() and any(run.replay.iterdir()):
+            discard_orphan_replay(run, cfg.resume_fresh)
         replay = make_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
     logger = MetricsLogger(run.root, cfg, keep_rows=counters["metrics_rows"])
+    started, wall_before = time.monotonic(), counters.get("wall_s", 0)
+
+    def wall() -> dict[str, float]:
+        """Training wall time so far, resumes included (``time/wall_s``)."""
+        counters["wall_s"] = int(wall_before + time.monotonic() - started)
+        return {"time/wall_s": counters["wall_s"]}
 
     def checkpoint() -> None:
+        wall()
         save_replay(replay)
         counters["metrics_rows"] = logger.rows
         save_checkpoint(
@@ -183,7 +206,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         ):
             tag = f"step_{counters['env_steps']:06d}"
             last_eval = run_evaluation(cfg, agent, run, tag, cfg.seed + 10_000)
-            logger.log(last_eval, counters["env_steps"], learner.num_updates)
+            logger.log(last_eval | wall(), counters["env_steps"], learner.num_updates)
             bar.write(
                 f"[physdreamer] {counters['env_steps']} env steps, {learner.num_updates} updates: "
                 f"eval r_distance {last_eval['eval/reward_distance_mean']:.3f}, "

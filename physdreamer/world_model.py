@@ -27,9 +27,12 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
 from envs.shore_following import (
+    DISTANCE_REWARD_FLOOR,
     LASER_MAX_RANGE,
+    LASER_MIN_RANGE,
     REVERSING_REWARD,
     REVERSING_SPEED,
+    TARGET_DISTANCE,
 )
 from physdreamer.dynamics.base import DynamicsModel
 from physdreamer.heads import MSEHead
@@ -41,6 +44,20 @@ REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
 X_HAT_TIMINGS = ("previous", "current")
 LASER_TARGETS = ("inverse", "range")
 VELOCITY_REWARDS = ("learned", "analytic")
+DISTANCE_REWARDS = ("learned", "scan")
+
+
+def distance_reward(distance: torch.Tensor, target_distance: float) -> torch.Tensor:
+    """The simulator's ``r_distance`` (``envs.shore_following.distance_reward``) in torch."""
+    error = target_distance - distance
+    return (2.5 * (1.0 - 0.5 * error.square())).clamp_min(DISTANCE_REWARD_FLOOR)
+
+
+def scan_distance(ranges: torch.Tensor) -> torch.Tensor:
+    """Distance to the shore seen by a scan ``ranges [*B, L]`` (m): its minimum range
+    ``[*B, 1]`` (the gradient reaches the nearest beams; a smooth minimum would be biased
+    short by ``log(n) / s`` where ``n`` beams see the shore near the minimum)."""
+    return ranges.amin(-1, keepdim=True)
 
 
 def velocity_reward(forward_speed: torch.Tensor, target_speed: float) -> torch.Tensor:
@@ -96,6 +113,9 @@ class WorldModel(nn.Module):
     ``laser_std``. ``velocity_reward``: "learned" (the reward head predicts ``r``) or
     "analytic" (the head predicts ``r_distance``; ``r_velocity`` is computed from the imagined
     ``x_hat`` with ``target_speed``, as the authors' later code does; needs a dynamics slot).
+    ``distance_reward``: "learned" (by the reward head) or "scan": ``r_distance`` of the
+    minimum range of the decoded scan (the reward is a known function of what the laser sees,
+    while the shore is in its field of view); the head then learns only what remains learned.
     """
 
     def __init__(
@@ -116,8 +136,10 @@ class WorldModel(nn.Module):
         laser_std: float = 1.0,
         velocity_reward: str = "learned",
         target_speed: float = 1.0,
+        distance_reward: str = "learned",
     ) -> None:
         super().__init__()
+        _check_choice("distance_reward", distance_reward, DISTANCE_REWARDS)
         _check_choice("env_input", env_input, ENV_INPUTS)
         _check_choice("laser_target", laser_target, LASER_TARGETS)
         _check_choice("velocity_reward", velocity_reward, VELOCITY_REWARDS)
@@ -140,6 +162,7 @@ class WorldModel(nn.Module):
         self.reward_input, self.x_hat_timing = reward_input, x_hat_timing
         self.laser_target_kind, self.laser_std = laser_target, laser_std
         self.velocity_reward, self.target_speed = velocity_reward, target_speed
+        self.distance_reward = distance_reward
 
     @property
     def env_feature_dim(self) -> int:
@@ -178,19 +201,30 @@ class WorldModel(nn.Module):
         return self.reward_head(torch.cat([env_feature, proprio], -1))
 
     def reward_target(self, batch: TensorDictBase) -> torch.Tensor:
-        """What the reward head learns ``[B, T, 1]``: ``r_{t+1}``, or its distance component
-        when the velocity reward is analytic."""
-        key = ("next", "reward" if self.velocity_reward == "learned" else "reward_distance")
+        """What the reward head learns ``[B, T, 1]``: ``r_{t+1}`` less its components that are
+        computed (``velocity_reward``/``distance_reward``); with both computed, ``r_distance``
+        (a diagnostic: imagination does not use it)."""
+        key = ("next", "reward")
+        if self.velocity_reward == "analytic":
+            key = ("next", "reward_distance")
+        elif self.distance_reward == "scan":
+            key = ("next", "reward_velocity")
         if key not in batch.keys(True):
-            raise KeyError(f"velocity_reward={self.velocity_reward!r} needs {key} in the batch")
+            raise KeyError(f"the reward options need {key} in the batch")
         return batch.get(key).reshape(*batch.batch_size, 1)
 
     def predict_reward(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
         """Mean reward ``[*B, 1]`` (deterministic) of latents ``feature [*B, F]`` whose decoded
         or observed proprio is ``proprio [*B, X]`` (None for the baselines)."""
-        reward = self.reward_head.predict(self.reward_raw(feature, proprio))
+        if self.distance_reward == "scan":
+            distance = scan_distance(self.decode_scan(feature))
+            reward = distance_reward(distance, TARGET_DISTANCE)
+        else:
+            reward = self.reward_head.predict(self.reward_raw(feature, proprio))
         if self.velocity_reward == "analytic":
             reward = reward + velocity_reward(proprio[..., :1], self.target_speed)
+        elif self.distance_reward == "scan":  # the head learns r - r_distance = r_velocity
+            reward = reward + self.reward_head.predict(self.reward_raw(feature, proprio))
         return reward
 
     def predict_laser(self, feature: torch.Tensor) -> torch.Tensor:
@@ -202,6 +236,15 @@ class WorldModel(nn.Module):
         if self.laser_target_kind == "range":
             return laser / LASER_MAX_RANGE
         return inverse_range(laser, self.encoder.min_range)
+
+    def decode_scan(self, feature: torch.Tensor) -> torch.Tensor:
+        """The decoded scan in metres ``[*B, L]``, clamped to the laser's range."""
+        prediction = self.predict_laser(feature)
+        if self.laser_target_kind == "range":
+            ranges = prediction * LASER_MAX_RANGE
+        else:
+            ranges = (prediction + 0.5).clamp_min(1.0 / LASER_MAX_RANGE).reciprocal()
+        return ranges.clamp(LASER_MIN_RANGE, LASER_MAX_RANGE)
 
     def laser_nll(self, feature: torch.Tensor, laser: torch.Tensor) -> torch.Tensor:
         """Gaussian (std ``laser_std``) NLL of the scan without its constant, ``[*B]``."""

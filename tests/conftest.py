@@ -35,6 +35,21 @@ SMALL = dict(
     actor_units=24,
     horizon=5,
 )
+#: the CPU preset's learning options (conf/experiment/quick.yaml)
+ROBUST = dict(
+    actor="bounded_normal",
+    entropy_scale=3e-4,
+    return_norm=True,
+    reward_head="twohot",
+    value_head="twohot",
+    slow_value_rate=0.02,
+    kl_free_mode="per_step",
+    kl_balance=0.8,
+    free_nats_env=1.0,
+    laser_target="range",
+    laser_std=0.1,
+    explore_noise=0.0,
+)
 SMALL_DYNAMICS = dict(stoch=4, deter=16, hidden=16, decoder_units=24)
 
 

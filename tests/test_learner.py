@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import collect, make_agent, slices
+from conftest import ROBUST, collect, make_agent, slices
 
 from physdreamer.agent import predict_open_loop
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
@@ -88,10 +88,14 @@ def test_transfer_mode_keeps_the_environment_model(train_reward, sim_batch, tmp_
     assert changed(agent.actor, actor) and changed(agent.value, value)
 
 
-def test_checkpoint_round_trip_reproduces_the_next_update(sim_batch, tmp_path):
+@pytest.mark.parametrize("options", ["v1", "robust"])
+def test_checkpoint_round_trip_reproduces_the_next_update(options, sim_batch, tmp_path):
+    """Also with the slow value and the return scale's running percentiles (robust options)."""
+    kwargs = ROBUST if options == "robust" else {}
+
     def build(seed: int):
         torch.manual_seed(seed)
-        agent = make_agent("physdreamer", "learned", tmp_path=tmp_path)
+        agent = make_agent("physdreamer", "learned", tmp_path=tmp_path, **kwargs)
         return agent, Learner(agent, dynamics_train_every=3, dynamics_train_steps=2)
 
     batch = sim_batch(length=10)

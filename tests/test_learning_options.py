@@ -9,32 +9,17 @@ import copy
 import numpy as np
 import pytest
 import torch
-from conftest import make_agent
+from conftest import ROBUST, make_agent
 from tensordict import TensorDict
 
+from envs.shore_following import distance_reward as simulator_distance_reward
 from envs.shore_following import velocity_reward as simulator_velocity_reward
 from physdreamer.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
 from physdreamer.imagination import imagine
 from physdreamer.learner import Learner
 from physdreamer.losses import KLOptions, PercentileScale, kl_loss
 from physdreamer.models import BoundedNormalActor, TanhNormalActor
-from physdreamer.world_model import velocity_reward
-
-#: the CPU preset's learning options (conf/experiment/quick.yaml)
-ROBUST = dict(
-    actor="bounded_normal",
-    entropy_scale=3e-4,
-    return_norm=True,
-    reward_head="twohot",
-    value_head="twohot",
-    slow_value_rate=0.02,
-    kl_free_mode="per_step",
-    kl_balance=0.8,
-    free_nats_env=1.0,
-    laser_target="range",
-    laser_std=0.1,
-    explore_noise=0.0,
-)
+from physdreamer.world_model import distance_reward, scan_distance, velocity_reward
 
 
 def test_symlog_inverts_and_twohot_encodes_a_target_exactly():
@@ -137,6 +122,37 @@ def test_analytic_velocity_reward_equals_the_simulator():
     expected = np.array([simulator_velocity_reward(u, 0.8) for u in speeds])
     got = velocity_reward(torch.from_numpy(speeds).unsqueeze(-1), 0.8).squeeze(-1).numpy()
     np.testing.assert_allclose(got, expected, atol=1e-6)
+
+
+def test_scan_distance_reward_equals_the_simulator_and_reaches_the_nearest_beam():
+    distances = np.linspace(0.0, 20.0, 201, dtype=np.float32)
+    expected = np.array([simulator_distance_reward(d, 10.0) for d in distances])
+    got = distance_reward(torch.from_numpy(distances), 10.0).numpy()
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    ranges = torch.tensor([[12.0, 9.0, 9.4, 20.0]], requires_grad=True)
+    distance = scan_distance(ranges)
+    assert distance.item() == 9.0
+    (grad,) = torch.autograd.grad(distance_reward(distance, 10.0).sum(), ranges)
+    assert grad[0, 1] > 0 and grad[0, [0, 2, 3]].abs().sum() == 0  # move away from the shore
+
+
+@pytest.mark.parametrize("laser_target", ["inverse", "range"])
+def test_decoded_scan_is_in_metres_and_scan_reward_replaces_the_head(laser_target, sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", laser_target=laser_target,
+                       distance_reward="scan", velocity_reward="analytic")
+    model = agent.world_model
+    feature = torch.randn(5, model.feature_dim)
+    ranges = model.decode_scan(feature)
+    assert ranges.shape == (5, 256) and ranges.min() >= 0.3 and ranges.max() <= 20.0
+    x = torch.tensor([[1.0, 0.0, 0.0]]).expand(5, 3)
+    expected = distance_reward(ranges.amin(-1, keepdim=True), 10.0) + 1.0  # u = v* = 1
+    torch.testing.assert_close(model.predict_reward(feature, x), expected)
+    # the head learns what is left: here nothing of r, so r_distance as a diagnostic
+    batch = sim_batch(batch=2, length=6)
+    torch.testing.assert_close(
+        model.reward_target(batch), batch["next", "reward_distance"].reshape(2, 6, 1)
+    )
 
 
 def test_slow_value_follows_the_value_at_its_rate(sim_batch):

@@ -25,6 +25,7 @@ model:
   kl_balance: null
   laser_target: inverse
   laser_std: 1.0
+  distance_reward: learned
   horizon: 15
   gamma: 0.97
   lmbda: 0.95

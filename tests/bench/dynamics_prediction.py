@@ -1,0 +1,95 @@
+"""Fig. 2 in numbers: open-loop proprio prediction of each dynamics slot against constant velocity.
+
+For each robot: collect ``--train-steps`` of ``--train-policy`` data, pretrain a learned dynamics
+model per KL variant (``mode=pretrain_dynamics``'s code), then filter ``observed`` = 5 steps and
+predict 45 open-loop on fresh slices of *other* policies on unseen random lakes. Prints the mean
+absolute error of u, v, r per model and test policy, next to constant velocity (the last
+observed x held) and the ratio model / constant (the goal: <= 0.5 on each component).
+
+    python tests/bench/dynamics_prediction.py --robots heron husky --updates 3000
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from hydra import compose, initialize_config_dir  # noqa: E402
+from hydra.utils import instantiate  # noqa: E402
+
+import physdreamer.config  # noqa: E402, F401  (registers the schema)
+from physdreamer.agent import open_loop_errors  # noqa: E402
+from physdreamer.data import sample_slices  # noqa: E402
+from physdreamer.dynamics.analytic import analytic_dynamics  # noqa: E402
+from physdreamer.learner import pretrain_dynamics  # noqa: E402
+from physdreamer.losses import KLOptions  # noqa: E402
+from physdreamer.pretrain import collect, dynamics_kl  # noqa: E402
+
+TEST_POLICIES = {"scripted": 101, "noisy": 102, "random": 103}
+
+
+def config(robot: str, policy: str, seed: int):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=[
+            f"robot={robot}", "dynamics=learned", f"pretrain.policy={policy}", f"seed={seed}",
+            "progress=false",
+        ])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--robots", nargs="+", default=["heron", "husky"])
+    parser.add_argument("--train-policy", default="mixed")
+    parser.add_argument("--train-steps", type=int, default=20_000)
+    parser.add_argument("--updates", type=int, default=3000)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    scratch = Path(tempfile.mkdtemp())
+    variants = {
+        "v1 (1.5 nats on the batch mean)": KLOptions(1.5, "batch_mean"),
+        "preset (agent config)": None,
+        "no free nats, balance 0.8": KLOptions(0.0, "batch_mean", 0.8),
+    }
+    print("| robot | model | test data | u | v | r | constant u | v | r | ratio u | v | r |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for robot in args.robots:
+        cfg = config(robot, args.train_policy, 0)
+        train = collect(cfg, scratch / f"{robot}_train", args.train_steps, 16, 50)
+        tests = {}
+        for policy, seed in TEST_POLICIES.items():
+            replay = collect(config(robot, policy, seed), scratch / f"{robot}_{policy}", 3200, 64,
+                             50)
+            torch.manual_seed(seed)
+            tests[policy] = sample_slices(replay)
+        models = {"analytic": analytic_dynamics(robot)}
+        for name, kl in variants.items():
+            torch.manual_seed(0)
+            dynamics = instantiate(cfg.dynamics.model)
+            start = time.perf_counter()
+            pretrain_dynamics(dynamics, lambda t=train: sample_slices(t), args.updates,
+                              lr=cfg.dynamics.lr, progress=False,
+                              kl=kl or dynamics_kl(cfg.agent.model))
+            print(f"[bench] {robot} {name}: {args.updates} updates in "
+                  f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+            models[f"learned, {name}"] = dynamics
+        for name, model in models.items():
+            for policy, batch in tests.items():
+                e = open_loop_errors(model, batch)
+                ratio = [e[f"model_{c}"] / e[f"constant_{c}"] for c in "uvr"]
+                print(f"| {robot} | {name} | {policy} | "
+                      + " | ".join(f"{e[f'model_{c}']:.3f}" for c in "uvr") + " | "
+                      + " | ".join(f"{e[f'constant_{c}']:.3f}" for c in "uvr") + " | "
+                      + " | ".join(f"{r:.2f}" for r in ratio) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

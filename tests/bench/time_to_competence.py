@@ -1,0 +1,164 @@
+"""Time to competence (issue: the agent learns shore following on this machine).
+
+Runs variants x seeds through ``launch.py`` (at most ``--parallel`` at a time, one torch thread
+each), or only reads run folders that exist (``--read``), then prints one row per run: wall
+minutes, env steps and updates to competence, and the final evaluation; and writes a learning
+curve PNG with every run (``--plot``).
+
+Competence: the first evaluation with r_distance >= 2.0 and r_velocity >= 0.8 (evaluation lake,
+spawn on the line, 50-step warm-up), counted only if every later evaluation keeps r_velocity >= 0.7
+and r_distance >= 1.5. Wall time is the run's ``time/wall_s`` (training, resumes included).
+
+    python tests/bench/time_to_competence.py --out /tmp/ttc --seeds 0 1 2 \\
+        --variant default= --variant frozen=dynamics=frozen_pretrained
+    python tests/bench/time_to_competence.py --read /tmp/ttc/*/ --plot curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from physdreamer.logging import read_metrics  # noqa: E402
+
+R_DIST, R_VEL = "eval/reward_distance_mean", "eval/reward_velocity_mean"
+BAR = dict(r_distance=2.0, r_velocity=0.8, keep_distance=1.5, keep_velocity=0.7)
+
+
+def evaluations(run: Path) -> list[dict[str, float]]:
+    """Each evaluation of a run: env steps, updates, wall seconds, r_distance, r_velocity."""
+    rows: dict[tuple[int, int], dict[str, float]] = defaultdict(dict)
+    for row in read_metrics(run / "metrics.csv"):
+        if row["name"] in (R_DIST, R_VEL, "time/wall_s"):
+            rows[int(row["step"]), int(row["updates"])][row["name"]] = float(row["value"])
+    start = (run / ".hydra" / "config.yaml").stat().st_mtime
+    out = []
+    for (step, updates), values in sorted(rows.items()):
+        if R_DIST in values:
+            wall = values.get("time/wall_s")
+            if wall is None:  # a run from before time/wall_s: its evaluation file's age
+                wall = (run / "eval" / f"step_{step:06d}.npz").stat().st_mtime - start
+            out.append(dict(step=step, updates=updates, wall_s=wall,
+                            r_distance=values[R_DIST], r_velocity=values[R_VEL]))
+    return out
+
+
+def competence(evals: list[dict[str, float]]) -> dict[str, float] | None:
+    """The first evaluation meeting the bar that every later one keeps, or None."""
+    for i, e in enumerate(evals):
+        if e["r_distance"] >= BAR["r_distance"] and e["r_velocity"] >= BAR["r_velocity"]:
+            later = evals[i + 1 :]
+            if all(
+                x["r_distance"] >= BAR["keep_distance"] and x["r_velocity"] >= BAR["keep_velocity"]
+                for x in later
+            ):
+                return e
+    return None
+
+
+def launch(runs: list[tuple[str, str, int, Path]], parallel: int) -> None:
+    """``(variant, overrides, seed, folder)``; folders with a finished run are skipped, killed
+    ones resume."""
+    pending, active = list(runs), []
+    env = os.environ | {"WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
+    while pending or active:
+        while pending and len(active) < parallel:
+            name, overrides, seed, folder = pending.pop(0)
+            if (folder / "plots" / "learning_curves.png").exists():
+                continue
+            command = [sys.executable, str(ROOT / "launch.py"), f"seed={seed}", "threads=1",
+                       "progress=false", *overrides.split()]
+            command.append(f"resume={folder}" if (folder / "checkpoint.pt").exists()
+                           else f"hydra.run.dir={folder}")
+            folder.parent.mkdir(parents=True, exist_ok=True)
+            log = open(folder.parent / f"{folder.name}.log", "a")
+            print(f"[ttc] start {name} seed {seed}: {' '.join(command[2:])}", flush=True)
+            active.append(subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=log))
+        time.sleep(5)
+        for process in [p for p in active if p.poll() is not None]:
+            active.remove(process)
+            if process.returncode:
+                print(f"[ttc] exit {process.returncode}: {' '.join(process.args[2:])}", flush=True)
+
+
+def table(runs: list[Path]) -> str:
+    lines = [
+        "| run | competent at (min) | env steps | updates | evals after | final r_distance "
+        "| final r_velocity | last eval (min) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        evals = evaluations(run)
+        if not evals:
+            lines.append(f"| {run.name} | no evaluation yet | | | | | | |")
+            continue
+        hit, last = competence(evals), evals[-1]
+        later = sum(e["step"] > hit["step"] for e in evals) if hit else 0
+        reached = (
+            f"{hit['wall_s'] / 60:.1f} | {hit['step']} | {hit['updates']} | {later}"
+            if hit else f"not reached by {last['wall_s'] / 60:.0f} min | | | "
+        )
+        lines.append(
+            f"| {run.name} | {reached} | {last['r_distance']:.3f} | {last['r_velocity']:.3f} "
+            f"| {last['wall_s'] / 60:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot(runs: list[Path], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for run in runs:
+        evals = evaluations(run)
+        minutes = [e["wall_s"] / 60 for e in evals]
+        for ax, key in zip(axes, ("r_distance", "r_velocity"), strict=True):
+            ax.plot(minutes, [e[key] for e in evals], marker=".", label=run.name)
+    for ax, key, bar, low in zip(axes, ("r_distance", "r_velocity"), (2.0, 0.8), (-5, -0.5),
+                                 strict=True):
+        ax.axhline(bar, color="k", ls="--", lw=0.8)
+        ax.set(xlabel="wall minutes (2-core CPU)", ylabel=f"eval {key} (mean)", ylim=(low, None))
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"[ttc] wrote {path}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--variant", action="append", default=[],
+                        help="name=overrides (space-separated Hydra overrides; empty = default)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--out", type=Path, default=Path("/tmp/physdreamer-ttc"))
+    parser.add_argument("--parallel", type=int, default=2)
+    parser.add_argument("--read", type=Path, nargs="*", help="only read these run folders")
+    parser.add_argument("--plot", type=Path, help="learning-curve PNG of every run")
+    args = parser.parse_args()
+    if args.read:
+        runs = [r for r in args.read if (r / "metrics.csv").exists()]
+    else:
+        variants = [v.split("=", 1) for v in (args.variant or ["default="])]
+        jobs = [(name, overrides, seed, args.out / f"{name}_s{seed}")
+                for name, overrides in variants for seed in args.seeds]
+        launch(jobs, args.parallel)
+        runs = [job[3] for job in jobs]
+    print(table(runs))
+    if args.plot:
+        plot(runs, args.plot)
+
+
+if __name__ == "__main__":
+    main()

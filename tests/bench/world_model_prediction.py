@@ -1,0 +1,117 @@
+"""Does the environment model predict what imagination needs? A cheap proxy for the learner.
+
+Trains world models only (encoder, environment RSSM, decoder, reward head; the analytic slot)
+on a fixed replay folder, one per variant of agent options, then measures on held-out slices:
+the raw environment KL, and the open-loop error of the reward head's ``r_distance`` along the
+environment prior driven by the true velocities (what imagination with an exact physics
+engine sees), 1..H steps after ``observed`` filtered steps, against the trivial prediction
+"the last observed r_distance" and against the filter's own (posterior) error.
+
+    python tests/bench/world_model_prediction.py --replay outputs/<run>/replay --updates 600 \\
+        --variant preset= --variant laser_std_1=laser_std=1.0
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from hydra import compose, initialize_config_dir  # noqa: E402
+
+import physdreamer.config  # noqa: E402, F401  (registers the schema)
+from physdreamer.build import build_agent  # noqa: E402
+from physdreamer.data import reopen_replay, sample_slices  # noqa: E402
+from physdreamer.learner import Learner  # noqa: E402
+from physdreamer.losses import gaussian_kl  # noqa: E402
+from physdreamer.world_model import distance_reward, scan_distance  # noqa: E402
+
+
+def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[str, float]:
+    """Mean |r_distance error| of the prior rollout, the constant baseline and the posterior,
+    over steps ``observed + 1 .. observed + horizon`` of ``batch [B, T]``; raw env KL."""
+    model = agent.world_model
+    with torch.no_grad():
+        latents = model.observe(batch)
+        env, dyn = latents["env"], latents["dyn"]
+        target = batch.get(("next", "reward_distance")).reshape(*batch.batch_size)  # r at k = t+1
+        x = latents["proprio"]
+        state, belief = env["state"][:, observed], env["belief"][:, observed]
+        prior_errors, constant_errors, post_errors = [], [], []
+        scan_errors = {"true scan": [], "decoded posterior": [], "decoded prior": []}
+        last = target[:, observed - 1]
+        for k in range(observed + 1, observed + horizon + 1):
+            _, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
+            feature = torch.cat([state, belief, dyn["state"][:, k], dyn["belief"][:, k]], -1)
+            posterior = model.feature(latents[:, k])
+            predict = model.reward_head.predict
+            prior = predict(model.reward_raw(feature, x[:, k])).squeeze(-1)
+            post = predict(model.reward_raw(posterior, x[:, k])).squeeze(-1)
+            truth = target[:, k - 1]
+            scans = {"true scan": latents["laser"][:, k],
+                     "decoded posterior": model.decode_scan(posterior),
+                     "decoded prior": model.decode_scan(feature)}
+            for name, scan in scans.items():
+                guess = distance_reward(scan_distance(scan), 10.0).squeeze(-1)
+                scan_errors[name].append((guess - truth).abs().mean())
+            prior_errors.append((prior - truth).abs().mean())
+            post_errors.append((post - truth).abs().mean())
+            constant_errors.append((last - truth).abs().mean())
+        kl = gaussian_kl(env["post_mean"], env["post_std"], env["prior_mean"], env["prior_std"])
+    return dict(
+        kl_env=kl.mean().item(),
+        prior=torch.stack(prior_errors).mean().item(),
+        prior_last=prior_errors[-1].item(),
+        constant=torch.stack(constant_errors).mean().item(),
+        posterior=torch.stack(post_errors).mean().item(),
+    ) | {name: torch.stack(e).mean().item() for name, e in scan_errors.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--replay", type=Path, required=True)
+    parser.add_argument("--variant", action="append", default=[], help="name=agent.model overrides")
+    parser.add_argument("--updates", type=int, default=600)
+    parser.add_argument("--observed", type=int, default=5)
+    parser.add_argument("--horizon", type=int, default=15)
+    parser.add_argument("--capacity", type=int, default=1_000_000)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    scratch = Path(tempfile.mkdtemp()) / "replay"
+    shutil.copytree(args.replay, scratch)  # reopening marks its last step: work on a copy
+    replay = reopen_replay(scratch, args.capacity, 50, 16)
+    torch.manual_seed(123)
+    held_out = [sample_slices(replay) for _ in range(4)]
+    print("| variant | updates | s/update | kl_env | r_dist error: prior (mean over H) | at H "
+          "| constant | posterior | from true scan | decoded posterior scan | decoded prior scan |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for variant in args.variant or ["preset="]:
+        name, overrides = variant.split("=", 1)
+        with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose("config", overrides=[f"agent.model.{o}" for o in overrides.split()])
+        torch.manual_seed(0)
+        agent = build_agent(cfg)
+        learner = Learner(agent)
+        start = time.perf_counter()
+        for _ in range(args.updates):
+            learner.update_world_model(sample_slices(replay))
+        seconds = (time.perf_counter() - start) / max(args.updates, 1)
+        errors = [open_loop_reward_errors(agent, b, args.observed, args.horizon) for b in held_out]
+        mean = {k: sum(e[k] for e in errors) / len(errors) for k in errors[0]}
+        print(f"| {name} | {args.updates} | {seconds:.3f} | {mean['kl_env']:.2f} | "
+              f"{mean['prior']:.3f} | {mean['prior_last']:.3f} | {mean['constant']:.3f} | "
+              f"{mean['posterior']:.3f} | {mean['true scan']:.3f} | "
+              f"{mean['decoded posterior']:.3f} | {mean['decoded prior']:.3f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

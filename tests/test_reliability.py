@@ -1,0 +1,178 @@
+"""Reliability of runs (issue 9): a typo'd ``resume=``, a replay left without its checkpoint, a
+checkpoint temp file left by a killed save, non-finite or out-of-range settings, and a run
+killed during its first evaluation. Training runs use the ``smoke`` preset at 500 env steps."""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from torch import nn
+
+from envs.shore_following import ShoreFollowingEnv
+from physdreamer import config as schema
+from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.logging import FIELDS, MetricsLogger, read_metrics
+from physdreamer.plots import learning_curves
+from physdreamer.train import train
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the smoke preset, one episode of training, one short evaluation, one thread
+FAST = (
+    "experiment=smoke",
+    "train.env_steps=500",
+    "eval.max_steps=30",
+    "eval.warmup=5",
+    "threads=1",
+    "logger=csv",
+)
+
+
+def compose_cfg(*overrides: str):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def orphan_replay(run: Path) -> Path:
+    """A run folder whose replay holds data but whose checkpoint is gone; the data file."""
+    data = run / "replay" / "storage" / "old_run.memmap"
+    data.parent.mkdir(parents=True)
+    data.write_bytes(b"\0" * 64)
+    return data
+
+
+def test_resume_of_a_missing_folder_fails_naming_it(tmp_path: Path):
+    missing = tmp_path / "no_such_run"
+    result = subprocess.run(
+        [sys.executable, "launch.py", *FAST, "train.plots=false", f"resume={missing}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert result.returncode != 0
+    assert f"config error: resume={missing}: no such run folder" in result.stderr
+    assert not missing.exists(), "a fresh run was started at the typo'd path"
+    tmp_path.joinpath("not_a_run").mkdir()
+    node = OmegaConf.create({"dir": f"${{resume_or:'{tmp_path / 'not_a_run'}',fresh}}"})
+    with pytest.raises(SystemExit, match="not a physdreamer run folder"):
+        _ = node.dir
+
+
+def test_replay_without_checkpoint_is_refused_and_kept(tmp_path: Path):
+    data = orphan_replay(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no checkpoint.pt.*resume_fresh=true"):
+        train(compose_cfg(*FAST, "train.plots=false"), tmp_path)
+    assert data.is_file(), "the replay was deleted"
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_resume_fresh_discards_the_replay_and_metrics_and_trains(tmp_path: Path):
+    data = orphan_replay(tmp_path)
+    (tmp_path / "metrics.csv").write_text("step,updates,name,value\n9000,90,eval/stale,1\n")
+    train(compose_cfg(*FAST, "train.plots=false", "resume_fresh=true"), tmp_path)
+    assert not data.exists()
+    counters = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["counters"]
+    assert counters["env_steps"] == 500
+    names = {row["name"] for row in read_metrics(tmp_path / "metrics.csv")}
+    assert "eval/stale" not in names and "eval/reward_distance_mean" in names
+
+
+def test_next_save_removes_a_killed_saves_temp_file(tmp_path: Path):
+    path = tmp_path / "checkpoint.pt"
+    leftover = tmp_path / ".checkpoint.pt.k1ll3d.tmp"
+    leftover.write_bytes(b"half a checkpoint")
+    other = tmp_path / ".dynamics.pt.k1ll3d.tmp"  # another file's temp: not ours to remove
+    other.write_bytes(b"")
+    module = nn.Linear(2, 2)
+    save_checkpoint(path, modules={"m": module}, optimizers=None, counters={}, meta={})
+    assert not leftover.exists()
+    assert other.exists()
+    load_checkpoint(path, modules={"m": module}, restore_rng=False)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("seed=-1", "seed"),
+        ("threads=0", "threads"),
+        ("train.env_steps=0", "train.env_steps"),
+        ("train.batch_size=0", "train.batch_size"),
+        ("train.seq_len=0", "train.seq_len"),
+        ("train.updates_per_episode=-1", "train.updates_per_episode"),
+        ("train.eval_every_episodes=0", "train.eval_every_episodes"),
+        ("train.checkpoint_every_updates=0", "train.checkpoint_every_updates"),
+        ("eval.episodes=0", "eval.episodes"),
+        ("learner.model_lr=0", "learner.model_lr"),
+        ("learner.actor_lr=-1e-4", "learner.actor_lr"),
+        ("learner.value_lr=nan", "learner.value_lr"),
+        ("learner.grad_clip=0", "learner.grad_clip"),
+        ("agent.model.gamma=nan", "agent.model.gamma"),
+        ("perturbation.damping_scale=inf", "perturbation.damping_scale"),
+        ("dynamics.lr=-inf", "dynamics.lr"),
+    ],
+)
+def test_validate_rejects_out_of_range_and_non_finite_values(override: str, key: str):
+    cfg = compose_cfg("experiment=smoke", override)
+    with pytest.raises(ValueError, match=f"^{key} must be"):
+        schema.validate(cfg)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        *[
+            ({name: value}, f"{name} must be finite")
+            for name in (
+                "damping_scale",
+                "current_speed",
+                "proprio_noise",
+                "laser_noise",
+                "laser_dropout",
+            )
+            for value in (math.nan, math.inf)
+        ],
+        (dict(spawn_lateral=math.inf), "spawn_lateral must be finite"),
+        (dict(damping_scale=51.0), r"damping_scale must be in \(0, 50\].*diverges"),
+        (dict(damping_scale=200.0), r"damping_scale must be in \(0, 50\]"),
+    ],
+)
+def test_simulator_rejects_non_finite_and_unstable_arguments(kwargs: dict, message: str):
+    with pytest.raises(ValueError, match=message):
+        ShoreFollowingEnv(n_beams=16, lake="evaluation", **kwargs)
+
+
+def test_metrics_header_is_on_disk_at_creation(tmp_path: Path):
+    logger = MetricsLogger(tmp_path, OmegaConf.create({"logger": {"backend": "csv"}}))
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        assert tuple(next(csv.reader(f))) == FIELDS
+    logger.close()
+
+
+def test_learning_curves_read_files_without_header_or_rows(tmp_path: Path):
+    headerless = tmp_path / "headerless.csv"
+    headerless.write_text("0,0,eval/reward_distance_mean,2.5\n0,0,eval/reward_velocity_mean,0\n")
+    assert [row["step"] for row in read_metrics(headerless)] == [0, 0]
+    header_only = tmp_path / "header_only.csv"
+    header_only.write_text(",".join(FIELDS) + "\n")
+    for metrics in (headerless, header_only):
+        assert learning_curves(metrics, tmp_path / f"{metrics.stem}.png").is_file()
+
+
+def test_resume_after_a_kill_during_the_first_evaluation(tmp_path: Path):
+    """What a SIGKILL during the first evaluation left: an empty metrics.csv (its header was
+    still buffered), an empty replay folder, no checkpoint."""
+    (tmp_path / "metrics.csv").write_text("")
+    (tmp_path / "replay").mkdir()
+    train(compose_cfg(*FAST), tmp_path)
+    rows = read_metrics(tmp_path / "metrics.csv")
+    assert (tmp_path / "metrics.csv").read_text().startswith(",".join(FIELDS))
+    assert "eval/reward_distance_mean" in {row["name"] for row in rows}
+    assert (tmp_path / "plots" / "learning_curves.png").is_file()
