@@ -125,6 +125,9 @@ class _Agent(nn.Module):
             velocity_reward=velocity_reward,
             target_speed=target_speed,
             distance_reward=distance_reward,
+            distance_head=make_head(reward_head, env_feature, reward_layers, reward_units)
+            if distance_reward == "head"
+            else None,
         )
         feature = self.world_model.feature_dim
         self.actor = make_actor(actor, feature, action_dim, actor_layers, actor_units, init_std)

@@ -153,7 +153,7 @@ def parameters_held_out(*modules: nn.Module) -> Iterator[None]:
 def _validated(batch: TensorDictBase, keys: dict[str, NestedKey]) -> TensorDict:
     """Check the ``set_keys`` entries of ``batch`` for NaN/inf, then return them under the
     canonical names the models read (``next_x`` -> ``("next", "x")``; ``is_init`` optional)."""
-    optional = ("is_init", "next_reward_distance", "next_reward_velocity")
+    optional = ("is_init", "next_reward_distance", "next_reward_velocity", "next_distance")
     present = batch.keys(True)
     keys = {name: key for name, key in keys.items() if name not in optional or key in present}
     check_finite(batch, [key for name, key in keys.items() if name != "is_init"])
@@ -187,6 +187,7 @@ class WorldModelLoss(LossModule):
         next_reward: NestedKey = ("next", "reward")
         next_reward_distance: NestedKey = ("next", "reward_distance")
         next_reward_velocity: NestedKey = ("next", "reward_velocity")
+        next_distance: NestedKey = ("next", "distance")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -222,6 +223,10 @@ class WorldModelLoss(LossModule):
             loss_model_reward=(reward_nll * mask).sum() / mask.sum(),
             kl_env=raw_kl,
         )
+        if model.distance_head is not None:
+            distance = batch.get(("next", "distance")).reshape(*mask.shape, 1)
+            nll = model.distance_head.nll(model.distance_raw(feature[:, 1:]), distance)
+            losses["loss_model_distance"] = (nll * mask).sum() / mask.sum()
         return losses, latents.detach()
 
 

@@ -23,9 +23,12 @@ ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
 
 def copy_environment_model(source: nn.Module, target: nn.Module, keep_reward: bool) -> None:
-    """Load robot B's environment model (encoder, environment RSSM, laser decoder and, when
-    ``keep_reward``, the reward head) from ``source`` into ``target``'s world model."""
+    """Load robot B's environment model (encoder, environment RSSM, laser decoder, the
+    distance head if any and, when ``keep_reward``, the reward head) from ``source`` into
+    ``target``'s world model."""
     parts = ENVIRONMENT_MODEL + (("reward_head",) if keep_reward else ())
+    if target.world_model.distance_head is not None:
+        parts += ("distance_head",)
     for name in parts:
         getattr(target.world_model, name).load_state_dict(
             getattr(source.world_model, name).state_dict()

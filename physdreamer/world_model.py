@@ -29,7 +29,6 @@ from torch import nn
 from envs.shore_following import (
     DISTANCE_REWARD_FLOOR,
     LASER_MAX_RANGE,
-    LASER_MIN_RANGE,
     REVERSING_REWARD,
     REVERSING_SPEED,
     TARGET_DISTANCE,
@@ -44,20 +43,13 @@ REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
 X_HAT_TIMINGS = ("previous", "current")
 LASER_TARGETS = ("inverse", "range")
 VELOCITY_REWARDS = ("learned", "analytic")
-DISTANCE_REWARDS = ("learned", "scan")
+DISTANCE_REWARDS = ("learned", "head")
 
 
 def distance_reward(distance: torch.Tensor, target_distance: float) -> torch.Tensor:
     """The simulator's ``r_distance`` (``envs.shore_following.distance_reward``) in torch."""
     error = target_distance - distance
     return (2.5 * (1.0 - 0.5 * error.square())).clamp_min(DISTANCE_REWARD_FLOOR)
-
-
-def scan_distance(ranges: torch.Tensor) -> torch.Tensor:
-    """Distance to the shore seen by a scan ``ranges [*B, L]`` (m): its minimum range
-    ``[*B, 1]`` (the gradient reaches the nearest beams; a smooth minimum would be biased
-    short by ``log(n) / s`` where ``n`` beams see the shore near the minimum)."""
-    return ranges.amin(-1, keepdim=True)
 
 
 def velocity_reward(forward_speed: torch.Tensor, target_speed: float) -> torch.Tensor:
@@ -113,9 +105,10 @@ class WorldModel(nn.Module):
     ``laser_std``. ``velocity_reward``: "learned" (the reward head predicts ``r``) or
     "analytic" (the head predicts ``r_distance``; ``r_velocity`` is computed from the imagined
     ``x_hat`` with ``target_speed``, as the authors' later code does; needs a dynamics slot).
-    ``distance_reward``: "learned" (by the reward head) or "scan": ``r_distance`` of the
-    minimum range of the decoded scan (the reward is a known function of what the laser sees,
-    while the shore is in its field of view); the head then learns only what remains learned.
+    ``distance_reward``: "learned" (by the reward head) or "head": ``distance_head`` learns the
+    distance to the shore ``d`` from ``S_env`` alone (a smooth regression target, where
+    ``r_distance`` has a -20 cliff), and ``r_distance`` is computed from ``d_hat``. The reward
+    head learns what is left of ``r`` (``r_distance`` as a diagnostic when nothing is left).
     """
 
     def __init__(
@@ -126,6 +119,7 @@ class WorldModel(nn.Module):
         reward_head: MSEHead,
         dynamics: DynamicsModel | None,
         *,
+        distance_head: MSEHead | None = None,
         action_dim: int,
         proprio_dim: int = 3,
         env_input: str = "proprio",
@@ -140,6 +134,8 @@ class WorldModel(nn.Module):
     ) -> None:
         super().__init__()
         _check_choice("distance_reward", distance_reward, DISTANCE_REWARDS)
+        if (distance_reward == "head") != (distance_head is not None):
+            raise ValueError("distance_reward='head' needs a distance_head, and only it uses one")
         _check_choice("env_input", env_input, ENV_INPUTS)
         _check_choice("laser_target", laser_target, LASER_TARGETS)
         _check_choice("velocity_reward", velocity_reward, VELOCITY_REWARDS)
@@ -162,7 +158,7 @@ class WorldModel(nn.Module):
         self.reward_input, self.x_hat_timing = reward_input, x_hat_timing
         self.laser_target_kind, self.laser_std = laser_target, laser_std
         self.velocity_reward, self.target_speed = velocity_reward, target_speed
-        self.distance_reward = distance_reward
+        self.distance_reward, self.distance_head = distance_reward, distance_head
 
     @property
     def env_feature_dim(self) -> int:
@@ -175,8 +171,11 @@ class WorldModel(nn.Module):
         return self.env_feature_dim + dyn
 
     def env_model_parameters(self) -> list[nn.Parameter]:
-        """Encoder, environment RSSM and laser decoder (not the reward head, not the slot)."""
+        """Encoder, environment RSSM, laser decoder and the distance head if any (it reads
+        ``S_env`` alone); not the reward head, not the slot."""
         modules = (self.encoder, self.env_rssm, self.laser_decoder)
+        if self.distance_head is not None:
+            modules += (self.distance_head,)
         return [p for m in modules for p in m.parameters()]
 
     # ---- features and reward ----------------------------------------------------------------
@@ -207,7 +206,7 @@ class WorldModel(nn.Module):
         key = ("next", "reward")
         if self.velocity_reward == "analytic":
             key = ("next", "reward_distance")
-        elif self.distance_reward == "scan":
+        elif self.distance_reward == "head":
             key = ("next", "reward_velocity")
         if key not in batch.keys(True):
             raise KeyError(f"the reward options need {key} in the batch")
@@ -216,16 +215,23 @@ class WorldModel(nn.Module):
     def predict_reward(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
         """Mean reward ``[*B, 1]`` (deterministic) of latents ``feature [*B, F]`` whose decoded
         or observed proprio is ``proprio [*B, X]`` (None for the baselines)."""
-        if self.distance_reward == "scan":
-            distance = scan_distance(self.decode_scan(feature))
-            reward = distance_reward(distance, TARGET_DISTANCE)
+        if self.distance_head is not None:
+            reward = distance_reward(self.predict_distance(feature), TARGET_DISTANCE)
         else:
             reward = self.reward_head.predict(self.reward_raw(feature, proprio))
         if self.velocity_reward == "analytic":
             reward = reward + velocity_reward(proprio[..., :1], self.target_speed)
-        elif self.distance_reward == "scan":  # the head learns r - r_distance = r_velocity
+        elif self.distance_head is not None:  # the reward head learns r_velocity
             reward = reward + self.reward_head.predict(self.reward_raw(feature, proprio))
         return reward
+
+    def distance_raw(self, feature: torch.Tensor) -> torch.Tensor:
+        """The distance head's raw output from the environment part of ``feature``."""
+        return self.distance_head(feature[..., : self.env_feature_dim])
+
+    def predict_distance(self, feature: torch.Tensor) -> torch.Tensor:
+        """Predicted distance to the shore ``[*B, 1]`` (m)."""
+        return self.distance_head.predict(self.distance_raw(feature))
 
     def predict_laser(self, feature: torch.Tensor) -> torch.Tensor:
         """Mean of the laser target ``[*B, L]`` from the environment part of ``feature``."""
@@ -236,15 +242,6 @@ class WorldModel(nn.Module):
         if self.laser_target_kind == "range":
             return laser / LASER_MAX_RANGE
         return inverse_range(laser, self.encoder.min_range)
-
-    def decode_scan(self, feature: torch.Tensor) -> torch.Tensor:
-        """The decoded scan in metres ``[*B, L]``, clamped to the laser's range."""
-        prediction = self.predict_laser(feature)
-        if self.laser_target_kind == "range":
-            ranges = prediction * LASER_MAX_RANGE
-        else:
-            ranges = (prediction + 0.5).clamp_min(1.0 / LASER_MAX_RANGE).reciprocal()
-        return ranges.clamp(LASER_MIN_RANGE, LASER_MAX_RANGE)
 
     def laser_nll(self, feature: torch.Tensor, laser: torch.Tensor) -> torch.Tensor:
         """Gaussian (std ``laser_std``) NLL of the scan without its constant, ``[*B]``."""

@@ -19,7 +19,7 @@ from physdreamer.imagination import imagine
 from physdreamer.learner import Learner
 from physdreamer.losses import KLOptions, PercentileScale, kl_loss
 from physdreamer.models import BoundedNormalActor, TanhNormalActor
-from physdreamer.world_model import distance_reward, scan_distance, velocity_reward
+from physdreamer.world_model import distance_reward, velocity_reward
 
 
 def test_symlog_inverts_and_twohot_encodes_a_target_exactly():
@@ -124,34 +124,37 @@ def test_analytic_velocity_reward_equals_the_simulator():
     np.testing.assert_allclose(got, expected, atol=1e-6)
 
 
-def test_scan_distance_reward_equals_the_simulator_and_reaches_the_nearest_beam():
+def test_distance_reward_equals_the_simulator():
     distances = np.linspace(0.0, 20.0, 201, dtype=np.float32)
     expected = np.array([simulator_distance_reward(d, 10.0) for d in distances])
     got = distance_reward(torch.from_numpy(distances), 10.0).numpy()
     np.testing.assert_allclose(got, expected, atol=1e-5)
-    ranges = torch.tensor([[12.0, 9.0, 9.4, 20.0]], requires_grad=True)
-    distance = scan_distance(ranges)
-    assert distance.item() == 9.0
-    (grad,) = torch.autograd.grad(distance_reward(distance, 10.0).sum(), ranges)
-    assert grad[0, 1] > 0 and grad[0, [0, 2, 3]].abs().sum() == 0  # move away from the shore
 
 
-@pytest.mark.parametrize("laser_target", ["inverse", "range"])
-def test_decoded_scan_is_in_metres_and_scan_reward_replaces_the_head(laser_target, sim_batch):
+def test_distance_head_learns_the_distance_and_replaces_the_reward_head(sim_batch):
     torch.manual_seed(0)
-    agent = make_agent("physdreamer", "analytic", laser_target=laser_target,
-                       distance_reward="scan", velocity_reward="analytic")
+    agent = make_agent("physdreamer", "analytic", distance_reward="head",
+                       velocity_reward="analytic")
     model = agent.world_model
     feature = torch.randn(5, model.feature_dim)
-    ranges = model.decode_scan(feature)
-    assert ranges.shape == (5, 256) and ranges.min() >= 0.3 and ranges.max() <= 20.0
-    x = torch.tensor([[1.0, 0.0, 0.0]]).expand(5, 3)
-    expected = distance_reward(ranges.amin(-1, keepdim=True), 10.0) + 1.0  # u = v* = 1
+    x = torch.tensor([[1.0, 0.0, 0.0]]).expand(5, 3)  # u = v*: r_velocity = 1
+    expected = distance_reward(model.predict_distance(feature), 10.0) + 1.0
     torch.testing.assert_close(model.predict_reward(feature, x), expected)
-    # the head learns what is left: here nothing of r, so r_distance as a diagnostic
-    batch = sim_batch(batch=2, length=6)
+    # the distance head reads S_env alone and trains with the environment model
+    env_only = feature.clone()
+    env_only[:, model.env_feature_dim :] = 0
+    torch.testing.assert_close(model.predict_distance(env_only), model.predict_distance(feature))
+    distance_params = set(map(id, model.distance_head.parameters()))
+    assert distance_params <= set(map(id, model.env_model_parameters()))
+    batch = sim_batch(batch=4, length=10)
+    learner = Learner(agent, model_lr=3e-3)
+    first = learner.update(batch)["loss_model_distance"]
+    for _ in range(40):
+        last = learner.update(batch)["loss_model_distance"]
+    assert last < 0.7 * first, (first, last)
+    # nothing of r is left to learn: the reward head fits r_distance, a diagnostic
     torch.testing.assert_close(
-        model.reward_target(batch), batch["next", "reward_distance"].reshape(2, 6, 1)
+        model.reward_target(batch), batch["next", "reward_distance"].reshape(4, 10, 1)
     )
 
 

@@ -26,7 +26,7 @@ model:
   kl_balance: null              # null (plain KL) | weight of the prior's term (DreamerV2: 0.8)
   laser_target: inverse         # inverse (1/r - 0.5, v1) | range (r / r_max)
   laser_std: 1.0
-  distance_reward: learned      # learned | scan (r_distance of the decoded scan's minimum range)
+  distance_reward: learned      # learned | head (a head learns the distance, r_distance computed)
   reward_input: env_and_dyn     # or env_and_x: transfer then needs no reward retraining
   x_hat_timing: previous        # previous (paper Eq. 3) | current
   horizon: 15

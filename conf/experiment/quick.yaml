@@ -5,8 +5,8 @@
 # conf/agent/*.yaml lists the v1 values, experiment=paper keeps them all):
 #   bounded-normal actor + entropy 3e-4 + percentile return scale, two-hot reward and value heads,
 #   slow (EMA) value target, free bits per step with KL balancing, a distance-sensitive laser
-#   target, and a computed reward: r_velocity from the imagined velocity, r_distance from the
-#   decoded scan's minimum range. The analytic slot by default.
+#   target, and a structured reward: r_velocity computed from the imagined velocity, r_distance
+#   computed from a learned distance to the shore. The analytic slot by default.
 defaults:
   - override /dynamics: analytic
 velocity_reward: analytic
@@ -33,7 +33,7 @@ agent:
     free_nats_env: 1.0
     laser_target: range
     laser_std: 0.1
-    distance_reward: scan
+    distance_reward: head
     explore_noise: 0.0
 train:
   env_steps: 40000

@@ -1,7 +1,10 @@
 """Benchmark (prints, does not assert): median wall time of one full update (world model
 [+ scheduled dynamics] + actor + value: forward, backward, clip, step) at batch 16 x 50, paper
-sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, and the reference
-Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one run.
+sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, the default CPU
+preset (``conf/experiment/quick.yaml``: analytic slot, 128 units, 256 imagination starts) and
+the reference Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one
+run; with the FLOPs of each update (``FlopCounterMode``) and the achieved GFLOP/s against this
+machine's fp32 matmul peak, measured in the same run.
 
     python tests/bench/bench_update.py [--threads 2] [--runs 10] [--warmup 3]
 
@@ -23,7 +26,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
+from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _reference_dreamer import reference_update_fn  # noqa: E402
@@ -32,6 +37,9 @@ from physdreamer.agent import DreamerAgent, PhysDreamerAgent  # noqa: E402
 from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics  # noqa: E402
 from physdreamer.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
 from physdreamer.learner import Learner  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+CPU_PRESET = "physdreamer(analytic, cpu preset)"
 
 
 def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int = 0) -> TensorDict:
@@ -51,14 +59,28 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
             ("next", "laser"): laser(),
             ("next", "proprio"): 0.5 * torch.randn(*shape, 3, generator=gen),
             ("next", "reward"): torch.randn(*shape, 1, generator=gen),
+            ("next", "reward_distance"): torch.randn(*shape, 1, generator=gen),
+            ("next", "reward_velocity"): torch.randn(*shape, 1, generator=gen),
+            ("next", "distance"): 20 * torch.rand(*shape, 1, generator=gen),
         },
         batch_size=shape,
     )
 
 
+def cpu_preset_options() -> dict:
+    """The agent options of the default CPU preset (``conf/experiment/quick.yaml``) and its
+    analytic velocity reward."""
+    preset = OmegaConf.load(ROOT / "conf" / "experiment" / "quick.yaml")
+    return OmegaConf.to_container(preset.agent.model) | {
+        "velocity_reward": str(preset.velocity_reward)
+    }
+
+
 def make_agent(name: str, horizon: int, folder: Path) -> torch.nn.Module:
     if name == "dreamer":
         return DreamerAgent(horizon=horizon)
+    if name == CPU_PRESET:
+        return PhysDreamerAgent(AnalyticHeronDynamics(), **cpu_preset_options())
     slot = name.split("(")[1].rstrip(")")
     if slot == "analytic":
         dynamics = AnalyticHeronDynamics()
@@ -97,6 +119,26 @@ def our_update_fn(
     return update
 
 
+def matmul_peak_gflops(threads: int, n: int = 1024, reps: int = 20) -> float:
+    """fp32 matmul throughput of this machine at ``threads`` (best of 3), GFLOP/s."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(reps):
+            torch.mm(a, b)
+        best = min(best, time.perf_counter() - start)
+    return 2 * n**3 * reps / best / 1e9
+
+
+def update_flops(update: Callable[[], dict[str, float]]) -> float:
+    """FLOPs of one call of ``update`` (``torch.utils.flop_counter``: matmuls and convs)."""
+    with FlopCounterMode(display=False) as counter:
+        update()
+    return counter.get_total_flops()
+
+
 def summarize(results: list[dict[str, float]]) -> dict[str, float]:
     """Median of each phase and of the totals, and the mean total, over timed updates."""
     totals = [sum(r.values()) for r in results]
@@ -116,13 +158,18 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     sizes = dict(batch_size=args.batch, seq_len=args.seq, horizon=args.horizon)
-    names = ["physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer"]
+    names = [
+        "physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer",
+        CPU_PRESET,
+    ]
     with tempfile.TemporaryDirectory() as folder:
         updates = {"reference (TorchRL)": reference_update_fn(**sizes)}
         updates |= {name: our_update_fn(name, Path(folder), **sizes) for name in names}
         for update in updates.values():
             for _ in range(args.warmup):
                 update()
+        flops = {name: update_flops(update) for name, update in updates.items()}
+        peak = matmul_peak_gflops(args.threads)
         timed: dict[str, list[dict[str, float]]] = {name: [] for name in updates}
         for _ in range(args.runs):  # round robin: a machine that slows down slows every agent
             for name, update in updates.items():
@@ -130,18 +177,24 @@ def main() -> None:
     results = {name: summarize(runs) for name, runs in timed.items()}
     reference = results["reference (TorchRL)"]["total"]
     print(
-        f"full update, batch {args.batch}x{args.seq}, env RSSM stoch 30 / deter 300 / hidden 300, "
-        f"H {args.horizon}, {args.threads} threads, median of {args.runs} after {args.warmup} "
-        f"warm-up (s)"
+        f"full update, batch {args.batch}x{args.seq}, paper sizes (env RSSM stoch 30 / deter 300 / "
+        f"hidden 300) except the CPU preset, H {args.horizon}, {args.threads} threads, median of "
+        f"{args.runs} after {args.warmup} warm-up (s); fp32 matmul peak measured in this run: "
+        f"{peak:.0f} GFLOP/s"
     )
     phases = ["world_model", "dynamics", "actor", "value"]
     print(
-        f"{'agent':24s}{'total':>8s}{'ratio':>8s}{'mean':>8s}"
+        f"{'agent':30s}{'total':>8s}{'ratio':>8s}{'mean':>8s}"
         + "".join(f"{p:>13s}" for p in phases)
+        + f"{'GFLOP':>8s}{'GFLOP/s':>9s}{'of peak':>9s}"
     )
     for name, t in results.items():
         row = "".join(f"{t.get(p, float('nan')):13.3f}" for p in phases)
-        print(f"{name:24s}{t['total']:8.3f}{t['total'] / reference:8.2f}{t['mean']:8.3f}{row}")
+        rate = flops[name] / 1e9 / t["total"]
+        print(
+            f"{name:30s}{t['total']:8.3f}{t['total'] / reference:8.2f}{t['mean']:8.3f}{row}"
+            f"{flops[name] / 1e9:8.1f}{rate:9.1f}{rate / peak:9.0%}"
+        )
 
 
 if __name__ == "__main__":

@@ -29,10 +29,20 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
 from physdreamer.build import build_agent  # noqa: E402
+from physdreamer.checkpoint import load_checkpoint  # noqa: E402
+from physdreamer.config import run_folder_config  # noqa: E402
 from physdreamer.data import reopen_replay, sample_slices  # noqa: E402
 from physdreamer.learner import Learner  # noqa: E402
 from physdreamer.losses import gaussian_kl  # noqa: E402
-from physdreamer.world_model import distance_reward, scan_distance  # noqa: E402
+from physdreamer.world_model import TARGET_DISTANCE, distance_reward  # noqa: E402
+
+
+def r_distance(model, feature: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """The model's ``r_distance`` ``[B]``: from its distance head, or its reward head (which
+    learns r_distance when r_velocity is analytic)."""
+    if model.distance_head is not None:
+        return distance_reward(model.predict_distance(feature), TARGET_DISTANCE).squeeze(-1)
+    return model.reward_head.predict(model.reward_raw(feature, x)).squeeze(-1)
 
 
 def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[str, float]:
@@ -46,22 +56,14 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         x = latents["proprio"]
         state, belief = env["state"][:, observed], env["belief"][:, observed]
         prior_errors, constant_errors, post_errors = [], [], []
-        scan_errors = {"true scan": [], "decoded posterior": [], "decoded prior": []}
         last = target[:, observed - 1]
         for k in range(observed + 1, observed + horizon + 1):
             _, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
             feature = torch.cat([state, belief, dyn["state"][:, k], dyn["belief"][:, k]], -1)
             posterior = model.feature(latents[:, k])
-            predict = model.reward_head.predict
-            prior = predict(model.reward_raw(feature, x[:, k])).squeeze(-1)
-            post = predict(model.reward_raw(posterior, x[:, k])).squeeze(-1)
+            prior = r_distance(model, feature, x[:, k])
+            post = r_distance(model, posterior, x[:, k])
             truth = target[:, k - 1]
-            scans = {"true scan": latents["laser"][:, k],
-                     "decoded posterior": model.decode_scan(posterior),
-                     "decoded prior": model.decode_scan(feature)}
-            for name, scan in scans.items():
-                guess = distance_reward(scan_distance(scan), 10.0).squeeze(-1)
-                scan_errors[name].append((guess - truth).abs().mean())
             prior_errors.append((prior - truth).abs().mean())
             post_errors.append((post - truth).abs().mean())
             constant_errors.append((last - truth).abs().mean())
@@ -72,7 +74,7 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         prior_last=prior_errors[-1].item(),
         constant=torch.stack(constant_errors).mean().item(),
         posterior=torch.stack(post_errors).mean().item(),
-    ) | {name: torch.stack(e).mean().item() for name, e in scan_errors.items()}
+    )
 
 
 def main() -> None:
@@ -84,6 +86,7 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=15)
     parser.add_argument("--capacity", type=int, default=1_000_000)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--run", type=Path, help="also measure a run folder's checkpoint")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scratch = Path(tempfile.mkdtemp()) / "replay"
@@ -92,9 +95,16 @@ def main() -> None:
     torch.manual_seed(123)
     held_out = [sample_slices(replay) for _ in range(4)]
     print("| variant | updates | s/update | kl_env | r_dist error: prior (mean over H) | at H "
-          "| constant | posterior | from true scan | decoded posterior scan | decoded prior scan |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for variant in args.variant or ["preset="]:
+          "| constant | posterior |")
+    print("|---|---|---|---|---|---|---|---|")
+    if args.run:
+        cfg = run_folder_config(args.run)
+        agent = build_agent(cfg)
+        counters = load_checkpoint(args.run / "checkpoint.pt", modules={"agent": agent},
+                                   restore_rng=False)["counters"]
+        errors = [open_loop_reward_errors(agent, b, args.observed, args.horizon) for b in held_out]
+        report(f"{args.run.name} (checkpoint)", counters.get("env_steps", 0), float("nan"), errors)
+    for variant in args.variant or ([] if args.run else ["preset="]):
         name, overrides = variant.split("=", 1)
         with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
             cfg = compose("config", overrides=[f"agent.model.{o}" for o in overrides.split()])
@@ -106,11 +116,14 @@ def main() -> None:
             learner.update_world_model(sample_slices(replay))
         seconds = (time.perf_counter() - start) / max(args.updates, 1)
         errors = [open_loop_reward_errors(agent, b, args.observed, args.horizon) for b in held_out]
-        mean = {k: sum(e[k] for e in errors) / len(errors) for k in errors[0]}
-        print(f"| {name} | {args.updates} | {seconds:.3f} | {mean['kl_env']:.2f} | "
-              f"{mean['prior']:.3f} | {mean['prior_last']:.3f} | {mean['constant']:.3f} | "
-              f"{mean['posterior']:.3f} | {mean['true scan']:.3f} | "
-              f"{mean['decoded posterior']:.3f} | {mean['decoded prior']:.3f} |", flush=True)
+        report(name, args.updates, seconds, errors)
+
+
+def report(name: str, updates: int, seconds: float, errors: list[dict[str, float]]) -> None:
+    mean = {k: sum(e[k] for e in errors) / len(errors) for k in errors[0]}
+    print(f"| {name} | {updates} | {seconds:.3f} | {mean['kl_env']:.2f} | "
+          f"{mean['prior']:.3f} | {mean['prior_last']:.3f} | {mean['constant']:.3f} | "
+          f"{mean['posterior']:.3f} |", flush=True)
 
 
 if __name__ == "__main__":
