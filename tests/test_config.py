@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
+from hydra.utils import get_method
 from omegaconf.errors import ValidationError
 
 from physdreamer import config as schema
@@ -53,10 +54,26 @@ def test_every_combination_composes_and_instantiates(robot, perturbation, checkp
         build_learner(cfg, model)
 
 
-@pytest.mark.parametrize("name", ["quick", "smoke", "fig5_transfer"])
+@pytest.mark.parametrize("name", ["quick", "paper", "smoke", "fig5_transfer"])
 def test_presets_compose(name):
     cfg = compose_cfg(f"experiment={name}", "transfer.source_run=x")
     schema.validate(cfg)
+
+
+@pytest.mark.parametrize("agent", AGENTS)
+def test_every_agent_keyword_is_in_its_yaml_and_overridable_without_plus(agent):
+    """Every size and option the agent class takes is listed, so ``agent.model.k=v`` works."""
+    cfg = compose_cfg(f"agent={agent}", "agent.model.actor_units=64", "agent.model.reward_units=8")
+    built_in = {"self", "dynamics", "n_beams", "action_dim", "target_speed", "velocity_reward",
+                "reward_input", "embed_proprio", "x_hat_timing"} - set(cfg.agent.model)
+    accepted = set(schema.accepted_kwargs(get_method(cfg.agent.model._target_)))
+    assert accepted - built_in <= set(cfg.agent.model), accepted - built_in - set(cfg.agent.model)
+    # the CPU preset's options apply to every agent (the baselines learn r_velocity)
+    preset = compose_cfg("experiment=quick", f"agent={agent}", *SMALL)
+    schema.validate(preset)
+    model = build_agent(preset)
+    assert model.actor.__class__.__name__ == "BoundedNormalActor"
+    assert model.world_model.velocity_reward == ("analytic" if agent == "physdreamer" else "learned")
 
 
 def test_typo_and_wrong_type_fail_naming_the_key():

@@ -1,8 +1,9 @@
 # @package _global_
-# What bare `python launch.py` (`make run`) runs: PhysDreamer on the Heron, sized and tuned to
-# learn on a 2-core CPU. Networks of 128 units, 256 imagination starts per update, and the
-# DreamerV2/V3 fixes that make the Dreamer-v1 learner stable here (each one an agent option;
-# conf/agent/*.yaml lists the v1 values, experiment=paper keeps them all):
+# What bare `python launch.py` (`make run`) runs: PhysDreamer on the Heron, sized for a 2-core
+# CPU (0.4 s per update on one thread): networks of 128 units, 256 imagination starts per
+# update, and the DreamerV2/V3 remedies for the v1 learner's collapse (each one an agent option;
+# conf/agent/*.yaml lists the v1 values, experiment=paper keeps them all). It does not reach
+# competence yet (README, "Learning on this machine"):
 #   bounded-normal actor + entropy 3e-4 + percentile return scale, two-hot reward and value heads,
 #   slow (EMA) value target, free bits per step with KL balancing, a distance-sensitive laser
 #   target, and a structured reward: r_velocity computed from the imagined velocity, r_distance
@@ -31,6 +32,7 @@ agent:
     kl_free_mode: per_step
     kl_balance: 0.8
     free_nats_env: 1.0
+    free_nats_dyn: 0.0            # the learned / frozen slot's prior (tests/bench/dynamics_prediction.py)
     laser_target: range
     laser_std: 0.1
     distance_reward: head

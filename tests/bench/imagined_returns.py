@@ -28,6 +28,7 @@ CONSTANT_ACTIONS = {
     "stand still (0, 0)": (0.0, 0.0),
     "cruise (0.4, 0.4)": (0.4, 0.4),
     "cruise (0.6, 0.6)": (0.6, 0.6),
+    "reverse (-0.5, -0.5)": (-0.5, -0.5),
 }
 
 
@@ -42,6 +43,11 @@ class ConstantActor(nn.Module):
 
     def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
         return self.action.expand(*feature.shape[:-1], self.action_dim)
+
+    def sample_with_entropy(
+        self, feature: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.sample(feature), torch.zeros(feature.shape[:-1])
 
 
 def main() -> None:
@@ -66,7 +72,7 @@ def main() -> None:
         proprio = latents.get("proprio")[:, 1:] if model.dynamics is not None else None
         predicted = model.predict_reward(feature, proprio).squeeze(-1)
         true = batch["next", "reward"].squeeze(-1)
-        value = agent.value(feature)
+        value = agent.value.predict(agent.value(feature))
         print(f"{run.root}: {len(replay)} replay steps, batch {tuple(true.shape)}")
         print(f"reward head on real transitions: RMSE {(predicted - true).pow(2).mean().sqrt():.3f}"
               f" (true mean {true.mean():.3f}, predicted mean {predicted.mean():.3f})")
@@ -79,13 +85,13 @@ def main() -> None:
         for name, actor in actors.items():
             actor_loss = ActorLoss(
                 actor, agent.value, model, horizon=agent.horizon, gamma=agent.gamma,
-                lmbda=agent.lmbda,
+                lmbda=agent.lmbda, slow_value=agent.slow_value,
             )
             _, trajectory = actor_loss(latents)
             x_hat = trajectory.get("proprio", None)
             end = "-" if x_hat is None else ", ".join(f"{v:.2f}" for v in x_hat[:, -1].mean(0))
             print(f"| {name} | {trajectory['reward'].mean():.3f} | "
-                  f"{trajectory['state_value'].mean():.2f} | "
+                  f"{agent.value.predict(trajectory['state_value']).mean():.2f} | "
                   f"{trajectory['lambda_target'][:, 0].mean():.2f} | {end} |")
 
 

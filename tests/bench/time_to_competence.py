@@ -92,7 +92,7 @@ def launch(runs: list[tuple[str, str, int, Path]], parallel: int) -> None:
 def table(runs: list[Path]) -> str:
     lines = [
         "| run | competent at (min) | env steps | updates | evals after | final r_distance "
-        "| final r_velocity | last eval (min) |",
+        "| final r_velocity | last eval: min / env steps / updates |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
@@ -104,11 +104,11 @@ def table(runs: list[Path]) -> str:
         later = sum(e["step"] > hit["step"] for e in evals) if hit else 0
         reached = (
             f"{hit['wall_s'] / 60:.1f} | {hit['step']} | {hit['updates']} | {later}"
-            if hit else f"not reached by {last['wall_s'] / 60:.0f} min | | | "
+            if hit else f"not reached by {last['wall_s'] / 60:.0f} min | - | - | - "
         )
         lines.append(
             f"| {run.name} | {reached} | {last['r_distance']:.3f} | {last['r_velocity']:.3f} "
-            f"| {last['wall_s'] / 60:.1f} |"
+            f"| {last['wall_s'] / 60:.1f} / {last['step']} / {last['updates']} |"
         )
     return "\n".join(lines)
 

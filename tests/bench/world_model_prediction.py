@@ -82,6 +82,7 @@ def main() -> None:
     parser.add_argument("--replay", type=Path, required=True)
     parser.add_argument("--variant", action="append", default=[], help="name=agent.model overrides")
     parser.add_argument("--updates", type=int, default=600)
+    parser.add_argument("--report-every", type=int, default=10**9, help="also measure every N")
     parser.add_argument("--observed", type=int, default=5)
     parser.add_argument("--horizon", type=int, default=15)
     parser.add_argument("--capacity", type=int, default=1_000_000)
@@ -112,11 +113,13 @@ def main() -> None:
         agent = build_agent(cfg)
         learner = Learner(agent)
         start = time.perf_counter()
-        for _ in range(args.updates):
+        for update in range(1, args.updates + 1):
             learner.update_world_model(sample_slices(replay))
-        seconds = (time.perf_counter() - start) / max(args.updates, 1)
-        errors = [open_loop_reward_errors(agent, b, args.observed, args.horizon) for b in held_out]
-        report(name, args.updates, seconds, errors)
+            if update % args.report_every == 0 or update == args.updates:
+                seconds = (time.perf_counter() - start) / update
+                errors = [open_loop_reward_errors(agent, b, args.observed, args.horizon)
+                          for b in held_out]
+                report(name, update, seconds, errors)
 
 
 def report(name: str, updates: int, seconds: float, errors: list[dict[str, float]]) -> None:
