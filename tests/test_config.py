@@ -73,7 +73,8 @@ def test_every_agent_keyword_is_in_its_yaml_and_overridable_without_plus(agent):
     schema.validate(preset)
     model = build_agent(preset)
     assert model.actor.__class__.__name__ == "BoundedNormalActor"
-    assert model.world_model.velocity_reward == ("analytic" if agent == "physdreamer" else "learned")
+    expected = "analytic" if agent == "physdreamer" else "learned"
+    assert model.world_model.velocity_reward == expected
 
 
 def test_typo_and_wrong_type_fail_naming_the_key():
