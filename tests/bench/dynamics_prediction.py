@@ -4,7 +4,8 @@ For each robot: collect ``--train-steps`` of ``--train-policy`` data, pretrain a
 model per KL variant (``mode=pretrain_dynamics``'s code), then filter ``observed`` = 5 steps and
 predict 45 open-loop on fresh slices of *other* policies on unseen random lakes. Prints the mean
 absolute error of u, v, r per model and test policy, next to constant velocity (the last
-observed x held) and the ratio model / constant (the goal: <= 0.5 on each component).
+observed x held) and the ratio model / constant (the goal: <= 0.5 on each component; nan where
+constant velocity itself errs by < 0.01, e.g. the Husky's lateral velocity, always 0).
 
     python tests/bench/dynamics_prediction.py --robots heron husky --updates 3000
 """
@@ -84,7 +85,8 @@ def main() -> None:
         for name, model in models.items():
             for policy, batch in tests.items():
                 e = open_loop_errors(model, batch)
-                ratio = [e[f"model_{c}"] / e[f"constant_{c}"] for c in "uvr"]
+                ratio = [e[f"model_{c}"] / e[f"constant_{c}"] if e[f"constant_{c}"] >= 0.01
+                         else float("nan") for c in "uvr"]  # nan: constant is (near) exact
                 print(f"| {robot} | {name} | {policy} | "
                       + " | ".join(f"{e[f'model_{c}']:.3f}" for c in "uvr") + " | "
                       + " | ".join(f"{e[f'constant_{c}']:.3f}" for c in "uvr") + " | "
