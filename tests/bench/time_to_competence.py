@@ -39,13 +39,15 @@ def evaluations(run: Path) -> list[dict[str, float]]:
     for row in read_metrics(run / "metrics.csv"):
         if row["name"] in (R_DIST, R_VEL, "time/wall_s"):
             rows[int(row["step"]), int(row["updates"])][row["name"]] = float(row["value"])
-    start = (run / ".hydra" / "config.yaml").stat().st_mtime
+    config = run / ".hydra" / "config.yaml"
     out = []
     for (step, updates), values in sorted(rows.items()):
         if R_DIST in values:
             wall = values.get("time/wall_s")
+            saved = run / "eval" / f"step_{step:06d}.npz"
             if wall is None:  # a run from before time/wall_s: its evaluation file's age
-                wall = (run / "eval" / f"step_{step:06d}.npz").stat().st_mtime - start
+                known = saved.exists() and config.exists()
+                wall = saved.stat().st_mtime - config.stat().st_mtime if known else float("nan")
             out.append(dict(step=step, updates=updates, wall_s=wall,
                             r_distance=values[R_DIST], r_velocity=values[R_VEL]))
     return out

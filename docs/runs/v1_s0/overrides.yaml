@@ -1,0 +1,3 @@
+- seed=0
+- threads=1
+- progress=false

@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- agent.model.horizon=30
+- agent.model.imagine_subsample=128
