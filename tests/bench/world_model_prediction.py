@@ -87,6 +87,7 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=15)
     parser.add_argument("--capacity", type=int, default=1_000_000)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--model-lr", type=float, default=6e-4)
     parser.add_argument("--run", type=Path, help="also measure a run folder's checkpoint")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -111,7 +112,7 @@ def main() -> None:
             cfg = compose("config", overrides=[f"agent.model.{o}" for o in overrides.split()])
         torch.manual_seed(0)
         agent = build_agent(cfg)
-        learner = Learner(agent)
+        learner = Learner(agent, model_lr=args.model_lr)
         start = time.perf_counter()
         for update in range(1, args.updates + 1):
             learner.update_world_model(sample_slices(replay))
