@@ -107,7 +107,30 @@ class LaserDecoder(nn.Module):
         return self.net(x).reshape(*batch, self.n_beams)
 
 
-class TanhNormalActor(nn.Module):
+class _GaussianActor(nn.Module):
+    """Shared sampling of the actors: ``forward`` gives ``(mean, std)``, ``_draw`` turns them
+    and standard-normal ``noise`` into ``(action, entropy)``."""
+
+    action_dim: int
+
+    def _draw(
+        self, mean: torch.Tensor, std: torch.Tensor, noise: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
+    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Reparameterised sample ``[*B, A]``; ``noise`` (standard normal, ``[*B, A]``) if given."""
+        return self.sample_with_entropy(feature, noise)[0]
+
+    def sample_with_entropy(
+        self, feature: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A sample ``[*B, A]`` and the policy's entropy (or its estimate) ``[*B]``."""
+        mean, std = self(feature)
+        return self._draw(mean, std, torch.randn_like(mean) if noise is None else noise)
+
+
+class TanhNormalActor(_GaussianActor):
     """Dreamer v1 action model: ``feature [*B, F]`` -> an action in ``[-1, 1]^A``.
 
     Pre-tanh Normal with ``mean = 5 tanh(m / 5)`` and ``std = softplus(s + softplus^-1(init_std))
@@ -138,18 +161,11 @@ class TanhNormalActor(nn.Module):
         mean = self.mean_scale * torch.tanh(mean / self.mean_scale)
         return mean, F.softplus(std + self.raw_init_std) + self.min_std
 
-    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
-        """Reparameterised sample ``[*B, A]``; ``noise`` (standard normal, ``[*B, A]``) if given."""
-        return self.sample_with_entropy(feature, noise)[0]
-
-    def sample_with_entropy(
-        self, feature: torch.Tensor, noise: torch.Tensor | None = None
+    def _draw(
+        self, mean: torch.Tensor, std: torch.Tensor, noise: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """A sample ``[*B, A]`` and a one-sample estimate of the policy's entropy ``[*B]``:
-        the pre-tanh Normal's entropy plus ``log |d tanh|`` at the sample."""
-        mean, std = self(feature)
-        if noise is None:
-            noise = torch.randn_like(mean)
+        """``tanh`` of the pre-tanh sample; the entropy is a one-sample estimate: the pre-tanh
+        Normal's plus ``log |d tanh|`` at the sample."""
         action = torch.tanh(mean + std * noise)
         log_det = torch.log1p(-action.square() + 1e-6)
         return action, (std.log() + _NORMAL_ENTROPY + log_det).sum(-1)
@@ -159,10 +175,10 @@ class TanhNormalActor(nn.Module):
         return torch.tanh(self(feature)[0])
 
 
-class BoundedNormalActor(nn.Module):
+class BoundedNormalActor(_GaussianActor):
     """DreamerV3's continuous actor: ``feature [*B, F]`` -> ``Normal(tanh(m), s)`` with
-    ``s = (max_std - min_std) sigmoid(x + 2) + min_std`` in ``[min_std, max_std]``; the mean's
-    output layer starts at ``0.01`` of its default scale (mean ~ 0, std ~ 0.9 at init).
+    ``s = (max_std - min_std) sigmoid(x + 2) + min_std`` in ``[min_std, max_std]``; the output
+    layer starts at ``0.01`` of its default scale and zero bias (mean ~ 0, std ~ 0.9 at init).
 
     A sample is not squashed: it is divided by ``stop_grad(max(1, |a|))``, so it lies in
     ``[-1, 1]`` while its gradient keeps the unsquashed slope (DreamerV3 scales the RSSM's
@@ -193,17 +209,10 @@ class BoundedNormalActor(nn.Module):
         std = (self.max_std - self.min_std) * torch.sigmoid(std + 2.0) + self.min_std
         return torch.tanh(mean), std
 
-    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
-        """Reparameterised sample in ``[-1, 1]`` ``[*B, A]`` (see class doc)."""
-        return self.sample_with_entropy(feature, noise)[0]
-
-    def sample_with_entropy(
-        self, feature: torch.Tensor, noise: torch.Tensor | None = None
+    def _draw(
+        self, mean: torch.Tensor, std: torch.Tensor, noise: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """A sample ``[*B, A]`` and the Normal's entropy ``[*B]``."""
-        mean, std = self(feature)
-        if noise is None:
-            noise = torch.randn_like(mean)
+        """The sample scaled back into ``[-1, 1]`` (see class doc) and the Normal's entropy."""
         action = mean + std * noise
         action = action / action.detach().abs().clamp_min(1.0)
         return action, (std.log() + _NORMAL_ENTROPY).sum(-1)

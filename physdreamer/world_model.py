@@ -158,7 +158,7 @@ class WorldModel(nn.Module):
         self.reward_input, self.x_hat_timing = reward_input, x_hat_timing
         self.laser_target_kind, self.laser_std = laser_target, laser_std
         self.velocity_reward, self.target_speed = velocity_reward, target_speed
-        self.distance_reward, self.distance_head = distance_reward, distance_head
+        self.distance_head = distance_head
 
     @property
     def env_feature_dim(self) -> int:
@@ -206,7 +206,7 @@ class WorldModel(nn.Module):
         key = ("next", "reward")
         if self.velocity_reward == "analytic":
             key = ("next", "reward_distance")
-        elif self.distance_reward == "head":
+        elif self.distance_head is not None:
             key = ("next", "reward_velocity")
         if key not in batch.keys(True):
             raise KeyError(f"the reward options need {key} in the batch")
