@@ -15,6 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.envs import Transform
 
+from envs.shore_following import LASER_MAX_RANGE
 from physdreamer.dynamics.base import DynamicsModel
 from physdreamer.heads import make_head
 from physdreamer.losses import ActorLoss, KLOptions, PercentileScale, ValueLoss, WorldModelLoss
@@ -61,12 +62,15 @@ class _Agent(nn.Module):
         free_nats_dyn: float = 1.5,
         kl_free_mode: str = "batch_mean",
         kl_balance: float | None = None,
+        laser_input: str = "inverse",
         laser_target: str = "inverse",
         laser_std: float = 1.0,
         reward_input: str = "env",
         velocity_reward: str = "learned",
         target_speed: float = 1.0,
         distance_reward: str = "learned",
+        distance_head: str | None = None,
+        distance_overshoot: int = 0,
         horizon: int = 15,
         gamma: float = 0.97,
         lmbda: float = 0.95,
@@ -91,7 +95,9 @@ class _Agent(nn.Module):
                 f"need slow_value_rate in [0, 1], entropy_scale >= 0, explore_noise >= 0; got "
                 f"{slow_value_rate}, {entropy_scale}, {explore_noise}"
             )
-        encoder = LaserEncoder(n_beams, cnn_depth)
+        encoder = LaserEncoder(
+            n_beams, cnn_depth, inputs=laser_input, max_range=LASER_MAX_RANGE
+        )
         if embed_dim is not None and embed_dim != encoder.out_dim:
             raise ValueError(
                 f"embed_dim={embed_dim} but the encoder gives {encoder.out_dim} for {n_beams} "
@@ -125,7 +131,9 @@ class _Agent(nn.Module):
             velocity_reward=velocity_reward,
             target_speed=target_speed,
             distance_reward=distance_reward,
-            distance_head=make_head(reward_head, env_feature, reward_layers, reward_units)
+            distance_head=make_head(
+                distance_head or reward_head, env_feature, reward_layers, reward_units
+            )
             if distance_reward == "head"
             else None,
         )
@@ -138,6 +146,9 @@ class _Agent(nn.Module):
         self.return_scale = PercentileScale() if return_norm else None
         self.slow_value_rate = slow_value_rate
         self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
+        if distance_overshoot < 0:
+            raise ValueError(f"distance_overshoot must be >= 0, got {distance_overshoot}")
+        self.distance_overshoot = distance_overshoot
         self.dynamics_kl = KLOptions(free_nats_dyn, kl_free_mode, kl_balance)
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
@@ -151,7 +162,12 @@ class _Agent(nn.Module):
         """``(world model, actor, value)`` losses over this agent's modules (new wrappers,
         shared parameters). ``train_env_model=False``: transfer (see :class:`WorldModelLoss`)."""
         return (
-            WorldModelLoss(self.world_model, kl=self.env_kl, train_env_model=train_env_model),
+            WorldModelLoss(
+                self.world_model,
+                kl=self.env_kl,
+                train_env_model=train_env_model,
+                distance_overshoot=self.distance_overshoot,
+            ),
             ActorLoss(
                 self.actor,
                 self.value,

@@ -163,8 +163,15 @@ def _validated(batch: TensorDictBase, keys: dict[str, NestedKey]) -> TensorDict:
     return out
 
 
+#: every how many filtered latents an overshoot rollout starts: neighbouring windows overlap
+#: (``steps`` > this), so a quarter of the cost sees nearly every step
+OVERSHOOT_STRIDE = 4
+
+
 class WorldModelLoss(LossModule):
-    """Environment KL (free nats on the mean), laser reconstruction and reward likelihood.
+    """Environment KL (free nats on the mean), laser reconstruction and reward likelihood;
+    with a distance head its NLL, and ``distance_overshoot > 0`` adds it along open-loop
+    prior rollouts of that many steps (``loss_model_overshoot``).
 
     The dynamics slot is trained separately (paper §3): its KL and ``x`` reconstruction are
     :class:`DynamicsLoss`, run by the learner on its own schedule; here it is only filtered (no
@@ -198,10 +205,14 @@ class WorldModelLoss(LossModule):
         *,
         kl: KLOptions | None = None,
         train_env_model: bool = True,
+        distance_overshoot: int = 0,
     ) -> None:
         super().__init__()
+        if distance_overshoot and world_model.distance_head is None:
+            raise ValueError("distance_overshoot needs a distance head (distance_reward='head')")
         self.world_model = world_model
         self.kl, self.train_env_model = kl or KLOptions(3.0), train_env_model
+        self.distance_overshoot = distance_overshoot
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -227,7 +238,21 @@ class WorldModelLoss(LossModule):
             distance = batch.get(("next", "distance")).reshape(*mask.shape, 1)
             nll = model.distance_head.nll(model.distance_raw(feature[:, 1:]), distance)
             losses["loss_model_distance"] = (nll * mask).sum() / mask.sum()
+            if self.distance_overshoot:
+                losses["loss_model_overshoot"] = self._overshoot(latents, distance)
         return losses, latents.detach()
+
+    def _overshoot(self, latents: TensorDict, distance: torch.Tensor) -> torch.Tensor:
+        """Distance NLL along the open-loop environment prior (``WorldModel.open_loop_env``),
+        averaged over the valid steps: it trains the transition to carry what imagination
+        reads. ``distance [B, T, 1]`` is the observed ``d_{k}`` for ``k = 1 .. T``."""
+        model, steps = self.world_model, self.distance_overshoot
+        with torch.set_grad_enabled(self.train_env_model and torch.is_grad_enabled()):
+            features, valid = model.open_loop_env(latents, steps, OVERSHOOT_STRIDE)
+        target = distance.squeeze(-1).unfold(1, steps, OVERSHOOT_STRIDE).unsqueeze(-1)
+        nll = model.distance_head.nll(model.distance_head(features), target)
+        valid = valid.to(nll.dtype)
+        return (nll * valid).sum() / valid.sum().clamp(min=1.0)
 
 
 class DynamicsLoss(LossModule):

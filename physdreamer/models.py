@@ -26,6 +26,10 @@ def mlp(in_dim: int, out_dim: int, layers: int, units: int) -> nn.Sequential:
     return nn.Sequential(*modules)
 
 
+#: encoder input channels (:class:`LaserEncoder`), by count
+LASER_INPUTS = ("inverse", "both")
+
+
 def inverse_range(laser: torch.Tensor, min_range: float) -> torch.Tensor:
     """The network's view of a scan (and the decoder's target): ``1 / r - 0.5``, ``r`` clamped at
     ``min_range`` so that a zero range cannot produce an infinity."""
@@ -47,7 +51,9 @@ class LaserEncoder(nn.Module):
 
     5 layers, kernel 6, stride 2, channels ``depth * (1, 2, 3, 4, 8)``, ReLU (Dreamer v1's conv
     activation); 256 beams -> 256 x 4 = 1024 features at ``depth=32``. A scan too short for 5
-    layers (e.g. 64 beams in a smoke test) keeps the first layers that fit.
+    layers (e.g. 64 beams in a smoke test) keeps the first layers that fit. ``inputs``: the
+    input channels, "inverse" (``1/r - 0.5``, the paper's, sharp near and nearly flat at 10 m)
+    or "both" (that and ``r / max_range``, linear in the distance).
     """
 
     def __init__(
@@ -57,11 +63,16 @@ class LaserEncoder(nn.Module):
         kernel: int = 6,
         stride: int = 2,
         min_range: float = 0.1,
+        inputs: str = "inverse",
+        max_range: float = 20.0,
     ) -> None:
         super().__init__()
+        if inputs not in LASER_INPUTS:
+            raise ValueError(f"laser_input must be one of {list(LASER_INPUTS)}, got {inputs!r}")
         self.lengths = _conv_lengths(n_beams, kernel, stride)
-        channels = [1] + [depth * m for m in CHANNEL_MULTIPLIERS[: len(self.lengths) - 1]]
-        self.n_beams, self.min_range = n_beams, min_range
+        in_channels = LASER_INPUTS.index(inputs) + 1
+        channels = [in_channels] + [depth * m for m in CHANNEL_MULTIPLIERS[: len(self.lengths) - 1]]
+        self.n_beams, self.min_range, self.max_range = n_beams, min_range, max_range
         layers: list[nn.Module] = []
         for c_in, c_out in zip(channels[:-1], channels[1:], strict=True):
             layers += [nn.Conv1d(c_in, c_out, kernel, stride), nn.ReLU()]
@@ -72,6 +83,8 @@ class LaserEncoder(nn.Module):
     def forward(self, laser: torch.Tensor) -> torch.Tensor:
         batch = laser.shape[:-1]
         x = inverse_range(laser, self.min_range).reshape(-1, 1, self.n_beams)
+        if self.net[0].in_channels == 2:
+            x = torch.cat([x, laser.reshape(-1, 1, self.n_beams) / self.max_range], 1)
         return self.net(x).reshape(*batch, self.out_dim)
 
 

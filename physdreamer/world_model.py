@@ -256,7 +256,8 @@ class WorldModel(nn.Module):
     def observe(self, batch: TensorDictBase) -> TensorDict:
         """Filter both RSSMs over a replay slice ``[B, T]``; returns a TensorDict ``[B, T + 1]``
         with ``("env" | "dyn", key)`` for ``key`` in :data:`rssm.SEQUENCE_KEYS`, ``"laser"``,
-        ``"proprio"`` (the observed ``o_k, x_k``) and ``"keep"``. The dynamics slot is filtered
+        ``"proprio"`` (the observed ``o_k, x_k``), ``"env_input"`` (what the environment
+        transition into ``k`` consumed) and ``"keep"``. The dynamics slot is filtered
         without gradient: it is trained separately (``DynamicsLoss``)."""
         keep = reset_mask(batch)
         laser, proprio = observed_sequence(batch, "laser"), observed_sequence(batch, "proprio")
@@ -268,6 +269,7 @@ class WorldModel(nn.Module):
             env=self.env_rssm.observe(self._embed(laser, proprio), env_inputs, keep),
             laser=laser,
             proprio=proprio,
+            env_input=env_inputs,
             keep=keep,
             batch_size=keep.shape,
         )
@@ -275,6 +277,32 @@ class WorldModel(nn.Module):
             with torch.no_grad():
                 out["dyn"] = filter_sequence(self.dynamics, proprio, prev_action, keep)
         return out
+
+    def open_loop_env(
+        self, latents: TensorDictBase, steps: int, stride: int = 1
+    ) -> tuple[torch.Tensor, ...]:
+        """The environment prior rolled ``steps`` steps open loop from the filtered latents
+        ``k = 0, stride, .. <= T - steps`` of ``latents [B, T + 1]`` (:meth:`observe`), driven by
+        the observed inputs, as imagination with an exact physics engine would be. Returns the
+        features of latents ``k + 1 .. k + steps``, ``[B, S, steps, F_env]`` (``S`` starts),
+        and ``valid`` (no episode start in the window) ``[B, S, steps]``."""
+        batch, length = latents.batch_size
+        if length - steps < 1:
+            raise ValueError(f"cannot roll {steps} steps open loop in a slice of {length - 1}")
+        env = latents["env"]
+        windows = latents["env_input"][:, 1:].unfold(1, steps, stride).movedim(-1, 2)
+        starts = windows.shape[1]
+        first = slice(0, (starts - 1) * stride + 1, stride)
+        state = env["state"][:, first].reshape(batch * starts, -1)
+        belief = env["belief"][:, first].reshape(batch * starts, -1)
+        inputs = windows.reshape(batch * starts, steps, -1)
+        keep = latents["keep"][:, 1:].unfold(1, steps, stride)
+        valid = keep.to(torch.int8).cumprod(-1).bool()
+        features = []
+        for k in range(steps):
+            _, _, state, belief = self.env_rssm.prior_step(state, belief, inputs[:, k])
+            features.append(torch.cat([state, belief], -1))
+        return torch.stack(features, 1).reshape(batch, starts, steps, -1), valid
 
     def initial_recurrent(self, batch_shape: torch.Size, device=None) -> TensorDict:
         """The online filter's state before an episode: initial latents and zero previous

@@ -18,7 +18,7 @@ from physdreamer.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
 from physdreamer.imagination import imagine
 from physdreamer.learner import Learner
 from physdreamer.losses import KLOptions, PercentileScale, kl_loss
-from physdreamer.models import BoundedNormalActor, TanhNormalActor
+from physdreamer.models import BoundedNormalActor, LaserEncoder, TanhNormalActor
 from physdreamer.world_model import distance_reward, velocity_reward
 
 
@@ -158,6 +158,40 @@ def test_distance_head_learns_the_distance_and_replaces_the_reward_head(sim_batc
     )
 
 
+def test_open_loop_env_is_the_prior_driven_by_the_observed_inputs(sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", distance_reward="head", distance_overshoot=3)
+    model = agent.world_model
+    batch = sim_batch(batch=2, length=8)
+    batch["is_init"][1, 5] = True  # an episode starts inside the slice of row 1
+    latents = model.observe(batch)
+    torch.manual_seed(1)
+    features, valid = model.open_loop_env(latents, 3)
+    assert features.shape == (2, 6, 3, model.env_feature_dim) and valid.shape == (2, 6, 3)
+    # start k = 2 of row 0, by hand: three prior steps with x_2, x_3, x_4 (the observed
+    # inputs) and the same standard-normal draws (one [12, stoch] draw per step, row 2)
+    torch.manual_seed(1)
+    draws = [torch.randn(12, model.env_rssm.state_dim) for _ in range(3)]
+    state, belief = latents["env", "state"][0, 2], latents["env", "belief"][0, 2]
+    for k in range(3):
+        _, _, state, belief = model.env_rssm.prior_step(
+            state, belief, latents["proprio"][0, 2 + k], draws[k][2]
+        )
+        torch.testing.assert_close(features[0, 2, k], torch.cat([state, belief]))
+    # row 1: windows that cross the episode start at k = 5 are invalid from there on
+    assert valid[0].all()
+    assert valid[1, :2].all() and not valid[1, 2, 2] and valid[1, 2, :2].all()
+    assert valid[1, 3].tolist() == [True, False, False]
+    assert not valid[1, 4].any() and valid[1, 5].all()
+    strided, strided_valid = model.open_loop_env(latents, 3, stride=2)  # starts k = 0, 2, 4
+    assert strided.shape[1] == 3 and torch.equal(strided_valid, valid[:, ::2])
+    # the overshoot loss trains the transition (not only the head) towards the distance
+    losses, _ = agent.losses()[0](batch)
+    transition = model.env_rssm.cell.weight_hh
+    (grad,) = torch.autograd.grad(losses["loss_model_overshoot"], transition)
+    assert grad.abs().sum() > 0
+
+
 def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", **ROBUST)
@@ -179,6 +213,31 @@ def test_range_target_sees_distance_where_the_inverse_does_not(sim_batch):
     assert range_gap == pytest.approx(0.05) and inverse_gap < 0.25 * range_gap
     with pytest.raises(ValueError, match="velocity_reward"):
         make_agent("dreamer", velocity_reward="analytic")
+
+
+def test_both_laser_inputs_add_a_range_channel_to_the_paper_encoder():
+    torch.manual_seed(0)
+    inverse, both = LaserEncoder(64, 4), LaserEncoder(64, 4, inputs="both", max_range=20.0)
+    first = both.net[0]
+    with torch.no_grad():  # the same weights on 1/r - 0.5, the range channel switched off
+        for name, parameter in inverse.state_dict().items():
+            if name != "net.0.weight":
+                both.state_dict()[name].copy_(parameter)
+        first.weight[:, :1].copy_(inverse.net[0].weight)
+        first.weight[:, 1:].zero_()
+    laser = torch.rand(3, 64) * 19.0 + 0.5
+    torch.testing.assert_close(both(laser), inverse(laser))
+    # the range channel alone: the first layer sees r / r_max (beam 2j at output j, stride 2)
+    with torch.no_grad():
+        first.weight.zero_()
+        first.bias.zero_()
+        first.weight[:, 1, 0] = 1.0
+    seen = []
+    first.register_forward_hook(lambda module, args, out: seen.append(out))
+    both(laser)
+    torch.testing.assert_close(seen[0][:, 0], laser[:, 0 : 2 * seen[0].shape[-1] : 2] / 20.0)
+    with pytest.raises(ValueError, match="laser_input"):
+        LaserEncoder(64, 4, inputs="range")
 
 
 @pytest.mark.parametrize("velocity", ["learned", "analytic"])

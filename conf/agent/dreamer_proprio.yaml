@@ -23,9 +23,12 @@ model:
   free_nats_env: 3.0
   kl_free_mode: batch_mean
   kl_balance: null
+  laser_input: inverse          # inverse (1/r - 0.5, the paper) | both (+ r / r_max channel)
   laser_target: inverse
   laser_std: 1.0
   distance_reward: learned
+  distance_head: null           # mse | symlog | twohot (null: as reward_head)
+  distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
   horizon: 15
   gamma: 0.97
   lmbda: 0.95

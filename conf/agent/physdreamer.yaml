@@ -24,9 +24,12 @@ model:
   free_nats_dyn: 1.5
   kl_free_mode: batch_mean      # batch_mean (v1) | per_step (free bits)
   kl_balance: null              # null (plain KL) | weight of the prior's term (DreamerV2: 0.8)
+  laser_input: inverse          # inverse (1/r - 0.5, the paper) | both (+ r / r_max channel)
   laser_target: inverse         # inverse (1/r - 0.5, v1) | range (r / r_max)
   laser_std: 1.0
   distance_reward: learned      # learned | head (a head learns the distance, r_distance computed)
+  distance_head: null           # mse | symlog | twohot (null: as reward_head)
+  distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
   reward_input: env_and_dyn     # or env_and_x: transfer then needs no reward retraining
   x_hat_timing: previous        # previous (paper Eq. 3) | current
   horizon: 15

@@ -5,7 +5,8 @@ on a fixed replay folder, one per variant of agent options, then measures on hel
 the raw environment KL, and the open-loop error of the reward head's ``r_distance`` along the
 environment prior driven by the true velocities (what imagination with an exact physics
 engine sees), 1..H steps after ``observed`` filtered steps, against the trivial prediction
-"the last observed r_distance" and against the filter's own (posterior) error.
+"the last observed r_distance" and against the filter's own (posterior) error; with a distance
+head, the same three for the distance itself (m).
 
     python tests/bench/world_model_prediction.py --replay outputs/<run>/replay --updates 600 \\
         --variant preset= --variant laser_std_1=laser_std=1.0
@@ -55,8 +56,10 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         target = batch.get(("next", "reward_distance")).reshape(*batch.batch_size)  # r at k = t+1
         x = latents["proprio"]
         state, belief = env["state"][:, observed], env["belief"][:, observed]
+        distance = batch.get(("next", "distance")).reshape(*batch.batch_size)
         prior_errors, constant_errors, post_errors = [], [], []
-        last = target[:, observed - 1]
+        d_prior, d_post, d_constant = [], [], []
+        last, last_d = target[:, observed - 1], distance[:, observed - 1]
         for k in range(observed + 1, observed + horizon + 1):
             _, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
             feature = torch.cat([state, belief, dyn["state"][:, k], dyn["belief"][:, k]], -1)
@@ -67,6 +70,11 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
             prior_errors.append((prior - truth).abs().mean())
             post_errors.append((post - truth).abs().mean())
             constant_errors.append((last - truth).abs().mean())
+            if model.distance_head is not None:
+                d_true = distance[:, k - 1]
+                d_prior.append((model.predict_distance(feature).squeeze(-1) - d_true).abs().mean())
+                d_post.append((model.predict_distance(posterior).squeeze(-1) - d_true).abs().mean())
+                d_constant.append((last_d - d_true).abs().mean())
         kl = gaussian_kl(env["post_mean"], env["post_std"], env["prior_mean"], env["prior_std"])
     return dict(
         kl_env=kl.mean().item(),
@@ -74,6 +82,9 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         prior_last=prior_errors[-1].item(),
         constant=torch.stack(constant_errors).mean().item(),
         posterior=torch.stack(post_errors).mean().item(),
+        d_prior=torch.stack(d_prior).mean().item() if d_prior else float("nan"),
+        d_constant=torch.stack(d_constant).mean().item() if d_constant else float("nan"),
+        d_posterior=torch.stack(d_post).mean().item() if d_post else float("nan"),
     )
 
 
@@ -97,8 +108,8 @@ def main() -> None:
     torch.manual_seed(123)
     held_out = [sample_slices(replay) for _ in range(4)]
     print("| variant | updates | s/update | kl_env | r_dist error: prior (mean over H) | at H "
-          "| constant | posterior |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| constant | posterior | d error (m): prior | constant | posterior |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     if args.run:
         cfg = run_folder_config(args.run)
         agent = build_agent(cfg)
@@ -127,7 +138,8 @@ def report(name: str, updates: int, seconds: float, errors: list[dict[str, float
     mean = {k: sum(e[k] for e in errors) / len(errors) for k in errors[0]}
     print(f"| {name} | {updates} | {seconds:.3f} | {mean['kl_env']:.2f} | "
           f"{mean['prior']:.3f} | {mean['prior_last']:.3f} | {mean['constant']:.3f} | "
-          f"{mean['posterior']:.3f} |", flush=True)
+          f"{mean['posterior']:.3f} | {mean['d_prior']:.3f} | {mean['d_constant']:.3f} | "
+          f"{mean['d_posterior']:.3f} |", flush=True)
 
 
 if __name__ == "__main__":
