@@ -1,15 +1,21 @@
 """One-file checkpoints: every module and optimizer state, schedule counters, run metadata and
 the RNG states, written atomically (a temp file in the same folder, then ``os.replace``).
 
-The file is a plain ``torch.save`` dict loadable with ``weights_only=True``::
+The file is a ``torch.save`` dict (loadable with ``weights_only=True``) followed by a trailer,
+``MAGIC`` + the SHA-256 of the bytes before it, which :func:`load_checkpoint` verifies::
 
     {"modules": {name: state_dict}, "optimizers": {name: state_dict},
      "counters": {name: int}, "meta": {...}, "rng": {"torch", "numpy", "python"[, "cuda"]}}
+
+Each save keeps the checkpoint it replaces as ``<name>.prev`` (a hard link, no copy), the way
+back when the newest file is damaged.
 """
 
 from __future__ import annotations
 
 import glob
+import hashlib
+import io
 import os
 import random
 import tempfile
@@ -21,6 +27,15 @@ import numpy as np
 import torch
 from torch import nn
 from torch.optim import Optimizer
+
+MAGIC = b"physdreamer-checkpoint-sha256:"
+_TRAILER = len(MAGIC) + 64  # hex digest
+
+
+def previous_path(path: str | Path) -> Path:
+    """Where :func:`save_checkpoint` keeps the checkpoint that ``path`` replaced."""
+    path = Path(path)
+    return path.with_name(path.name + ".prev")
 
 
 def _rng_state() -> dict[str, Any]:
@@ -64,19 +79,52 @@ def save_checkpoint(
         "meta": dict(meta),
         "rng": _rng_state(),
     }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    data = buffer.getvalue()
+    trailer = MAGIC + hashlib.sha256(data).hexdigest().encode()
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as file:
-            torch.save(payload, file)
+            file.write(data + trailer)
             file.flush()
             os.fsync(file.fileno())
+        if path.exists():  # keep the replaced file: link, then rename over the old .prev
+            os.link(path, tmp_name + ".prev")
+            os.replace(tmp_name + ".prev", previous_path(path))
         os.replace(tmp_name, path)
     except BaseException:
-        os.unlink(tmp_name)
+        for name in (tmp_name, tmp_name + ".prev"):
+            if os.path.exists(name):
+                os.unlink(name)
         raise
     # a save killed mid-write (SIGKILL, power loss) could not remove its temp file
-    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
-        stale.unlink(missing_ok=True)
+    for pattern in (".{}.*.tmp", ".{}.*.tmp.prev"):
+        for stale in path.parent.glob(pattern.format(glob.escape(path.name))):
+            stale.unlink(missing_ok=True)
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The payload dict of ``path`` after checking its trailer; ValueError naming the file, what
+    is wrong and the way out (the ``.prev`` checkpoint, or a fresh start)."""
+    path = Path(path)
+    data = path.read_bytes()
+    body, trailer = data[:-_TRAILER], data[-_TRAILER:]
+    if not trailer.startswith(MAGIC):
+        problem = "is truncated or was not written by save_checkpoint (no checksum trailer)"
+    elif hashlib.sha256(body).hexdigest().encode() != trailer[len(MAGIC) :]:
+        problem = "is corrupted (its SHA-256 does not match the one stored in it)"
+    else:
+        return torch.load(io.BytesIO(body), map_location="cpu", weights_only=True)
+    previous = previous_path(path)
+    way_out = (
+        f"the previous checkpoint is {previous}: move it to {path} to resume from there"
+        if previous.is_file()
+        else "no previous checkpoint is kept"
+    )
+    raise ValueError(
+        f"checkpoint {path} {problem}; {way_out}, or start afresh with resume_fresh=true"
+    )
 
 
 def _check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path) -> None:
@@ -125,12 +173,13 @@ def load_checkpoint(
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        ValueError: a meta entry differs from ``expected_meta``, or a name or shape differs.
+        ValueError: the file is truncated or corrupted (checksum), a meta entry differs from
+            ``expected_meta``, or a name or shape differs.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    payload = read_checkpoint(path)
     _check_meta(payload["meta"], expected_meta or {}, path)
     _check_names("modules", payload["modules"], modules)
     own_optimizers = optimizers or {}

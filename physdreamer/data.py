@@ -27,6 +27,8 @@ overwritten after a restart.
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
 import torch
@@ -106,6 +108,7 @@ def reopen_replay(
     folder = Path(folder)
     if not (folder / STORAGE_DIR / "storage_metadata.json").exists():
         raise FileNotFoundError(f"no saved replay in {folder} (save_replay was never called)")
+    _check_memmap_sizes(folder / STORAGE_DIR)
     rb = _build_replay(folder, capacity, slice_len, batch_size, prefetch)
     rb.loads(folder)
     stored_capacity = rb.storage._storage.shape[0]
@@ -114,6 +117,37 @@ def reopen_replay(
     if len(rb):
         _truncate_last_step(rb)
     return rb
+
+
+def _check_memmap_sizes(storage: Path) -> None:
+    """Every memmap file of a saved storage must be as large as its recorded shape and dtype
+    say (``meta.json`` of each TensorDict folder); a shorter one (truncated copy, full disk)
+    would be silently grown back with zeros."""
+
+    def walk(entries: dict, folder: Path) -> None:
+        for name, entry in entries.items():
+            if not isinstance(entry, dict):
+                continue
+            if entry.get("type") == "TensorDict":
+                walk(meta_of(folder / name), folder / name)
+            elif "shape" in entry and "dtype" in entry:
+                file = folder / f"{name}.memmap"
+                itemsize = getattr(torch, entry["dtype"].removeprefix("torch.")).itemsize
+                expected = math.prod(entry["shape"]) * itemsize
+                size = file.stat().st_size if file.exists() else -1
+                if size != expected:
+                    found = "missing" if size < 0 else f"{size} bytes"
+                    raise ValueError(
+                        f"replay file {file} is {found}, its metadata says {expected} bytes: "
+                        "the replay is truncated or damaged. Restore it, or discard it and "
+                        "start afresh with resume_fresh=true"
+                    )
+
+    def meta_of(folder: Path) -> dict:
+        path = folder / "meta.json"
+        return json.loads(path.read_text()) if path.exists() else {}
+
+    walk(meta_of(storage), storage)
 
 
 def _truncate_last_step(rb: TensorDictReplayBuffer) -> None:

@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
+
+from physdreamer.checkpoint import read_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "WANDB_MODE": "offline", "HYDRA_FULL_ERROR": "0", "PYTHONUNBUFFERED": "1"}
@@ -60,7 +61,7 @@ def test_smoke_training_writes_the_run_folder(smoke_run: Path):
     assert {"eval/reward_distance_mean", "eval/reward_velocity_q10"} <= names
     assert any(n.startswith("train/loss") for n in names)
     assert list((smoke_run / "eval").glob("step_*.npz"))
-    counters = torch.load(smoke_run / "checkpoint.pt", weights_only=True)["counters"]
+    counters = read_checkpoint(smoke_run / "checkpoint.pt")["counters"]
     assert counters["env_steps"] == 1000
 
 
@@ -123,15 +124,15 @@ def test_sigkill_then_resume_continues_counters_and_replay(tmp_path: Path):
     ckpt = run / "checkpoint.pt"
     deadline = time.monotonic() + 150
     while time.monotonic() < deadline and proc.poll() is None:
-        if ckpt.exists() and torch.load(ckpt, weights_only=True)["counters"]["env_steps"] >= 500:
+        if ckpt.exists() and read_checkpoint(ckpt)["counters"]["env_steps"] >= 500:
             break
         time.sleep(0.5)
     assert proc.poll() is None, "the run ended before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    killed = torch.load(ckpt, weights_only=True)["counters"]
+    killed = read_checkpoint(ckpt)["counters"]
     ok(launch(*args, f"resume={run}"))
-    final = torch.load(ckpt, weights_only=True)["counters"]
+    final = read_checkpoint(ckpt)["counters"]
     assert final["env_steps"] == 1500 > killed["env_steps"]
     assert final["episodes"] == 3
     rows = metric_rows(run)

@@ -14,11 +14,18 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from tensordict import TensorDict
 from torch import nn
 
 from envs.shore_following import ShoreFollowingEnv
 from physdreamer import config as schema
-from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.checkpoint import (
+    load_checkpoint,
+    previous_path,
+    read_checkpoint,
+    save_checkpoint,
+)
+from physdreamer.data import make_replay, reopen_replay, save_replay
 from physdreamer.logging import FIELDS, MetricsLogger, read_metrics
 from physdreamer.plots import learning_curves
 from physdreamer.train import train
@@ -79,7 +86,7 @@ def test_resume_fresh_discards_the_replay_and_metrics_and_trains(tmp_path: Path)
     (tmp_path / "metrics.csv").write_text("step,updates,name,value\n9000,90,eval/stale,1\n")
     train(compose_cfg(*FAST, "train.plots=false", "resume_fresh=true"), tmp_path)
     assert not data.exists()
-    counters = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["counters"]
+    counters = read_checkpoint(tmp_path / "checkpoint.pt")["counters"]
     assert counters["env_steps"] == 500
     names = {row["name"] for row in read_metrics(tmp_path / "metrics.csv")}
     assert "eval/stale" not in names and "eval/reward_distance_mean" in names
@@ -176,3 +183,39 @@ def test_resume_after_a_kill_during_the_first_evaluation(tmp_path: Path):
     assert (tmp_path / "metrics.csv").read_text().startswith(",".join(FIELDS))
     assert "eval/reward_distance_mean" in {row["name"] for row in rows}
     assert (tmp_path / "plots" / "learning_curves.png").is_file()
+
+
+def test_a_damaged_checkpoint_is_refused_naming_the_previous_one(tmp_path: Path):
+    path, module = tmp_path / "checkpoint.pt", nn.Linear(4, 4)
+    save = dict(modules={"m": module}, optimizers=None, meta={})
+    save_checkpoint(path, counters={"updates": 1}, **save)
+    assert not previous_path(path).exists()
+    save_checkpoint(path, counters={"updates": 2}, **save)
+    assert read_checkpoint(previous_path(path))["counters"] == {"updates": 1}
+    assert read_checkpoint(path)["counters"] == {"updates": 2}
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 16] = bytes(16)  # 16 bytes zeroed inside the payload
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"corrupted .*checkpoint.pt.prev: move it"):
+        load_checkpoint(path, modules={"m": module}, restore_rng=False)
+    path.write_bytes(bytes(data[: middle]))  # truncated
+    with pytest.raises(ValueError, match="checkpoint.pt is truncated"):
+        load_checkpoint(path, modules={"m": module}, restore_rng=False)
+    previous_path(path).unlink()
+    with pytest.raises(ValueError, match="no previous checkpoint is kept.*resume_fresh=true"):
+        load_checkpoint(path, modules={"m": module}, restore_rng=False)
+
+
+def test_a_truncated_replay_file_is_refused_not_refilled_with_zeros(tmp_path: Path):
+    replay = make_replay(tmp_path / "replay", capacity=64, slice_len=4, batch_size=2)
+    replay.extend(TensorDict(laser=torch.rand(20, 8), batch_size=[20]))
+    save_replay(replay)
+    reopen_replay(tmp_path / "replay", 64, 4, 2)  # intact: opens
+    laser = tmp_path / "replay" / "storage" / "laser.memmap"
+    size = laser.stat().st_size
+    with open(laser, "r+b") as file:
+        file.truncate(size // 2)
+    with pytest.raises(ValueError, match=rf"laser.memmap is {size // 2} bytes.*says {size}"):
+        reopen_replay(tmp_path / "replay", 64, 4, 2)
+    assert laser.stat().st_size == size // 2, "the refused replay was modified"
