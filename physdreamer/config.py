@@ -35,6 +35,7 @@ class Mode(Choice):
     eval = "eval"
     pretrain_dynamics = "pretrain_dynamics"
     transfer = "transfer"
+    report = "report"
 
 
 class LoggerBackend(Choice):
@@ -155,6 +156,23 @@ class PretrainConf:
 
 
 @dataclass
+class ReportConf:
+    """``mode=report``: tables and figures over every run folder under ``dir``."""
+
+    # the folder searched (recursively) for run folders; results.csv, results.md and the
+    # figures are written into it
+    dir: str | None = None
+    # Fig. 2: open-loop proprio prediction (5 observed, 45 predicted) of each run's trained
+    # dynamics slot on fresh sequences; false skips it (it builds every such agent)
+    prediction: bool = True
+    prediction_policy: str = "noisy"  # the test sequences' controller (a pretrain.policy)
+    prediction_sequences: int = 16  # test sequences of 50 steps per robot and perturbation
+    # further config keys (dotted; a prefix covers its subtree) never used to split runs into
+    # groups, besides the bookkeeping keys of physdreamer.report.BOOKKEEPING
+    ignore: list[str] = field(default_factory=list)
+
+
+@dataclass
 class Config:
     mode: Mode = Mode.train
     seed: int = 0
@@ -180,6 +198,7 @@ class Config:
     collector: CollectorConf = field(default_factory=CollectorConf)
     eval: EvalConf = field(default_factory=EvalConf)
     pretrain: PretrainConf = field(default_factory=PretrainConf)
+    report: ReportConf = field(default_factory=ReportConf)
 
 
 def register_configs() -> None:
@@ -305,6 +324,9 @@ def validate(cfg: DictConfig) -> None:
         if not cfg.run_dir:
             raise ValueError("mode=eval needs run_dir=<a run folder under outputs/>")
         return  # the run folder's own config is used
+    if cfg.mode == Mode.report:
+        _check_report(cfg.report)
+        return  # each run folder's own config is used
     missing = [
         k for k in _missing_keys(cfg) if cfg.agent.uses_dynamics or k != "dynamics.checkpoint"
     ]
@@ -329,6 +351,26 @@ def validate(cfg: DictConfig) -> None:
     check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
     if cfg.agent.uses_dynamics:
         check_target_kwargs(cfg.dynamics.model, "dynamics.model")
+
+
+def _check_report(report: DictConfig) -> None:
+    """``mode=report``: ``report.dir`` names an existing folder; the test policy is known."""
+    if not report.dir:
+        raise ValueError(
+            "mode=report needs report.dir=<a folder holding run folders, e.g. outputs/ or a "
+            "multirun folder>"
+        )
+    if not Path(report.dir).is_dir():
+        raise ValueError(f"report.dir={report.dir}: no such folder")
+    policies = ("scripted", "mixed", "noisy", "random")
+    if report.prediction_policy not in policies:
+        raise ValueError(
+            f"report.prediction_policy must be one of {policies}, got {report.prediction_policy!r}"
+        )
+    if report.prediction_sequences < 1:
+        raise ValueError(
+            f"report.prediction_sequences must be >= 1, got {report.prediction_sequences}"
+        )
 
 
 def run_folder_config(run_dir: str | Path) -> DictConfig:

@@ -2,10 +2,11 @@
 
 For each robot: collect ``--train-steps`` of ``--train-policy`` data, pretrain a learned dynamics
 model per KL variant (``mode=pretrain_dynamics``'s code), then filter ``observed`` = 5 steps and
-predict 45 open-loop on fresh slices of *other* policies on unseen random lakes. Prints the mean
-absolute error of u, v, r per model and test policy, next to constant velocity (the last
-observed x held) and the ratio model / constant (the goal: <= 0.5 on each component; nan where
-constant velocity itself errs by < 0.01, e.g. the Husky's lateral velocity, always 0).
+predict 45 open-loop on fresh slices of *other* policies on unseen random lakes
+(``physdreamer.prediction``, which ``mode=report`` uses too). Prints the mean absolute error of
+u, v, r per model and test policy, next to constant velocity (the last observed x held) and the
+ratio model / constant (the goal: <= 0.5 on each component; nan where constant velocity itself
+errs by < 0.01, e.g. the Husky's lateral velocity, always 0).
 
     python tests/bench/dynamics_prediction.py --robots heron husky --updates 3000
 """
@@ -27,14 +28,14 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from hydra.utils import instantiate  # noqa: E402
 
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
-from physdreamer.agent import open_loop_errors  # noqa: E402
 from physdreamer.data import sample_slices  # noqa: E402
 from physdreamer.dynamics.analytic import analytic_dynamics  # noqa: E402
 from physdreamer.learner import pretrain_dynamics  # noqa: E402
 from physdreamer.losses import KLOptions  # noqa: E402
+from physdreamer.prediction import fresh_sequences, prediction_errors  # noqa: E402
 from physdreamer.pretrain import collect, dynamics_kl  # noqa: E402
 
-TEST_POLICIES = {"scripted": 101, "noisy": 102, "random": 103}
+TEST_POLICIES = ("scripted", "noisy", "random")
 
 
 def config(robot: str, policy: str, seed: int):
@@ -65,12 +66,11 @@ def main() -> None:
     for robot in args.robots:
         cfg = config(robot, args.train_policy, 0)
         train = collect(cfg, scratch / f"{robot}_train", args.train_steps, 16, 50)
-        tests = {}
-        for policy, seed in TEST_POLICIES.items():
-            replay = collect(config(robot, policy, seed), scratch / f"{robot}_{policy}", 3200, 64,
-                             50)
-            torch.manual_seed(seed)
-            tests[policy] = sample_slices(replay)
+        tests = {
+            policy: fresh_sequences(cfg, policy, scratch / f"{robot}_{policy}", sequences=64,
+                                    steps=3200)
+            for policy in TEST_POLICIES
+        }
         models = {"analytic": analytic_dynamics(robot)}
         for name, kl in variants.items():
             torch.manual_seed(0)
@@ -84,13 +84,11 @@ def main() -> None:
             models[f"learned, {name}"] = dynamics
         for name, model in models.items():
             for policy, batch in tests.items():
-                e = open_loop_errors(model, batch)
-                ratio = [e[f"model_{c}"] / e[f"constant_{c}"] if e[f"constant_{c}"] >= 0.01
-                         else float("nan") for c in "uvr"]  # nan: constant is (near) exact
+                e = prediction_errors(model, batch)
                 print(f"| {robot} | {name} | {policy} | "
                       + " | ".join(f"{e[f'model_{c}']:.3f}" for c in "uvr") + " | "
                       + " | ".join(f"{e[f'constant_{c}']:.3f}" for c in "uvr") + " | "
-                      + " | ".join(f"{r:.2f}" for r in ratio) + " |", flush=True)
+                      + " | ".join(f"{e[f'ratio_{c}']:.2f}" for c in "uvr") + " |", flush=True)
 
 
 if __name__ == "__main__":
