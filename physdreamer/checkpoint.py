@@ -111,7 +111,10 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     data = path.read_bytes()
     body, trailer = data[:-_TRAILER], data[-_TRAILER:]
     if not trailer.startswith(MAGIC):
-        problem = "is truncated or was not written by save_checkpoint (no checksum trailer)"
+        try:  # written before checkpoints carried a checksum: loadable, but unverifiable
+            return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+        except Exception:  # noqa: BLE001 - any failure to parse means a damaged file
+            problem = "is truncated or damaged (no checksum trailer, and it does not load)"
     elif hashlib.sha256(body).hexdigest().encode() != trailer[len(MAGIC) :]:
         problem = "is corrupted (its SHA-256 does not match the one stored in it)"
     else:

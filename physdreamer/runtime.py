@@ -18,22 +18,32 @@ class GracefulStop:
     """SIGTERM/SIGINT turned into a flag (``requested``), so a loop can checkpoint and exit;
     ``install()``/``restore()`` or a context manager.
 
-    A second signal while stopping restores the default behaviour (a hard interrupt)."""
+    A second signal while stopping restores the default behaviour (a hard interrupt). After
+    checkpointing, :meth:`exit_if_requested` exits with ``128 + signal`` (143 for SIGTERM), the
+    shell's convention, so a scheduler can tell a stopped run from a finished one."""
 
     def __init__(self) -> None:
         self.requested = False
+        self.signum: int | None = None
         self._previous: dict[int, object] = {}
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.requested:
             signal.signal(signum, self._previous.get(signum, signal.SIG_DFL))
             raise KeyboardInterrupt
-        self.requested = True
+        self.requested, self.signum = True, signum
         print(
             f"\n[physdreamer] {signal.Signals(signum).name}: checkpointing, then exiting",
             file=sys.stderr,
             flush=True,
         )
+
+    def exit_if_requested(self, where: str) -> None:
+        """``SystemExit(128 + signal)`` with a message saying ``where`` the run stopped."""
+        if self.requested:
+            name = signal.Signals(self.signum).name
+            print(f"[physdreamer] stopped by {name} at {where}", file=sys.stderr, flush=True)
+            raise SystemExit(128 + self.signum)
 
     def install(self) -> GracefulStop:
         for sig in (signal.SIGTERM, signal.SIGINT):

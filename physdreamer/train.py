@@ -132,10 +132,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     agent = build_agent(cfg).to(device)
     learner = build_learner(cfg, agent)
     meta = checkpoint_meta(cfg)
-    counters = {"env_steps": 0, "episodes": 0, "metrics_rows": 0, "wall_s": 0}
+    counters = {
+        "env_steps": 0, "episodes": 0, "metrics_rows": 0, "wall_s": 0,
+        "updates_owed": 0, "eval_owed": 0,
+    }
     t = cfg.train
     if run.checkpoint.exists():
-        counters = load_checkpoint(
+        counters |= load_checkpoint(
             run.checkpoint,
             modules={"agent": agent},
             optimizers={"learner": learner},
@@ -174,44 +177,53 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     torch.set_num_threads(1)  # acting and evaluation; updates run with cfg.threads
     if counters["env_steps"] == 0:
         logger.log(run_evaluation(cfg, agent, run, "step_000000", cfg.seed + 10_000), 0, 0)
-
-    prefill = t.prefill_episodes * EPISODE_STEPS
-    collector = make_collector(cfg, agent, counters) if counters["env_steps"] < t.env_steps else ()
     bar = progress(t.env_steps, "train", cfg.progress, initial=counters["env_steps"])
     last_eval: dict[str, float] = {}
-    for batch in collector:
+
+    def owed_work() -> None:
+        """The updates and the evaluation that the collected steps call for (checkpointed as
+        ``updates_owed``/``eval_owed``, so a resume finishes what a kill interrupted)."""
+        nonlocal last_eval
+        with torch_threads(cfg.threads):
+            while counters["updates_owed"] > 0 and not stop.requested:
+                metrics = learner.update(
+                    sample_slices(replay).to(device),
+                    dynamics_batches=lambda: sample_slices(replay).to(device),
+                )
+                counters["updates_owed"] -= 1
+                if learner.num_updates % t.checkpoint_every_updates == 0:
+                    train_metrics = {f"train/{k}": v for k, v in metrics.items()}
+                    logger.log(train_metrics, counters["env_steps"], learner.num_updates)
+                    checkpoint()
+        if stop.requested or not counters["eval_owed"]:
+            return
+        tag = f"step_{counters['env_steps']:06d}"
+        last_eval = run_evaluation(cfg, agent, run, tag, cfg.seed + 10_000)
+        logger.log(last_eval | wall(), counters["env_steps"], learner.num_updates)
+        counters["eval_owed"] = 0
+        bar.write(
+            f"[physdreamer] {counters['env_steps']} env steps, {learner.num_updates} updates: "
+            f"eval r_distance {last_eval['eval/reward_distance_mean']:.3f}, "
+            f"r_velocity {last_eval['eval/reward_velocity_mean']:.3f}"
+        )
+
+    owed_work()  # what a killed run had collected for but not done
+    prefill = t.prefill_episodes * EPISODE_STEPS
+    collector = make_collector(cfg, agent, counters) if counters["env_steps"] < t.env_steps else ()
+    for batch in () if stop.requested else collector:
         replay.extend(batch.exclude(*RECURRENT_KEYS).reshape(-1).cpu())
         counters["env_steps"] += batch.numel()
         counters["episodes"] += int(batch["next", "done"].sum())
         bar.update(batch.numel())
         if counters["env_steps"] >= prefill:
-            with torch_threads(cfg.threads):
-                for _ in range(round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)):
-                    metrics = learner.update(
-                        sample_slices(replay).to(device),
-                        dynamics_batches=lambda: sample_slices(replay).to(device),
-                    )
-                    if learner.num_updates % t.checkpoint_every_updates == 0:
-                        train_metrics = {f"train/{k}": v for k, v in metrics.items()}
-                        logger.log(train_metrics, counters["env_steps"], learner.num_updates)
-                        checkpoint()
-                    if stop.requested:
-                        break
-            collector.update_policy_weights_()
+            counters["updates_owed"] += round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)
+        due = counters["episodes"] % t.eval_every_episodes == 0
+        counters["eval_owed"] = int(due or counters["env_steps"] >= t.env_steps)
+        checkpoint()  # the new steps, with the work they call for
+        owed_work()
         if stop.requested:
             break
-        if (
-            counters["episodes"] % t.eval_every_episodes == 0
-            or counters["env_steps"] >= t.env_steps
-        ):
-            tag = f"step_{counters['env_steps']:06d}"
-            last_eval = run_evaluation(cfg, agent, run, tag, cfg.seed + 10_000)
-            logger.log(last_eval | wall(), counters["env_steps"], learner.num_updates)
-            bar.write(
-                f"[physdreamer] {counters['env_steps']} env steps, {learner.num_updates} updates: "
-                f"eval r_distance {last_eval['eval/reward_distance_mean']:.3f}, "
-                f"r_velocity {last_eval['eval/reward_velocity_mean']:.3f}"
-            )
+        collector.update_policy_weights_()
         bar.set_postfix(
             updates=learner.num_updates,
             r_dist=last_eval.get("eval/reward_distance_mean", float("nan")),
@@ -224,6 +236,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         collector.shutdown()
     bar.close()
     logger.close()
+    stop.exit_if_requested(
+        f"{counters['env_steps']} env steps, {learner.num_updates} updates "
+        f"({counters['updates_owed']} owed); continue with resume={run.root}"
+    )
     if t.plots:
         final_plots(cfg, agent, replay, run)
     return last_eval

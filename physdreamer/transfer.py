@@ -98,6 +98,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         counters={"updates": learner.num_updates},
         meta=meta,
     )
+    stop.exit_if_requested(f"{learner.num_updates} of {cfg.transfer.updates} updates (saved)")
     stats = run_evaluation(target_cfg, agent, run, "transfer", cfg.seed + 10_000)
     logger.log(stats, 0, learner.num_updates)
     logger.close()

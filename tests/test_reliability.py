@@ -6,8 +6,11 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -193,6 +196,9 @@ def test_a_damaged_checkpoint_is_refused_naming_the_previous_one(tmp_path: Path)
     save_checkpoint(path, counters={"updates": 2}, **save)
     assert read_checkpoint(previous_path(path))["counters"] == {"updates": 1}
     assert read_checkpoint(path)["counters"] == {"updates": 2}
+    legacy = tmp_path / "legacy.pt"  # written before checkpoints carried a checksum
+    torch.save(read_checkpoint(path), legacy)
+    assert load_checkpoint(legacy, modules={"m": module})["counters"] == {"updates": 2}
     data = bytearray(path.read_bytes())
     middle = len(data) // 2
     data[middle : middle + 16] = bytes(16)  # 16 bytes zeroed inside the payload
@@ -219,3 +225,74 @@ def test_a_truncated_replay_file_is_refused_not_refilled_with_zeros(tmp_path: Pa
     with pytest.raises(ValueError, match=rf"laser.memmap is {size // 2} bytes.*says {size}"):
         reopen_replay(tmp_path / "replay", 64, 4, 2)
     assert laser.stat().st_size == size // 2, "the refused replay was modified"
+
+
+#: three episodes (the first one random prefill), 40 updates after each, a checkpoint every
+#: 2 updates: a kill lands inside an update block
+BLOCKS = (*FAST, "train.env_steps=1500", "train.updates_per_episode=40",
+          "train.checkpoint_every_updates=2", "train.plots=false")
+
+
+def start_run(run: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={run}"],
+        cwd=ROOT,
+        env={**os.environ, "WANDB_MODE": "offline"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def wait_for_checkpoint(run: Path, proc: subprocess.Popen, ready) -> dict:
+    """Poll ``run``'s checkpoint until ``ready(payload)``; the payload."""
+    deadline = time.monotonic() + 200
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            payload = read_checkpoint(run / "checkpoint.pt")
+        except (FileNotFoundError, ValueError):  # not written yet
+            time.sleep(0.05)
+            continue
+        if ready(payload):
+            return payload
+        time.sleep(0.05)
+    raise AssertionError(f"the run ended or stalled first: {proc.poll()}")
+
+
+def resume_and_check_complete(run: Path) -> None:
+    """Resume ``run``: it ends with every update done and every evaluation logged, once."""
+    result = subprocess.run(
+        [sys.executable, "launch.py", *BLOCKS, f"resume={run}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "WANDB_MODE": "offline"},
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    payload = read_checkpoint(run / "checkpoint.pt")
+    assert payload["optimizers"]["learner"]["num_updates"] == 120
+    assert payload["counters"]["updates_owed"] == 0 and payload["counters"]["eval_owed"] == 0
+    evals = [(r["step"], r["updates"]) for r in read_metrics(run / "metrics.csv")
+             if r["name"] == "eval/reward_distance_mean"]
+    assert evals == [(0, 0), (500, 40), (1000, 80), (1500, 120)]
+
+
+def test_a_kill_inside_an_update_block_is_resumed_with_every_update(tmp_path: Path):
+    run = tmp_path / "run"
+    proc = start_run(run)
+    killed = wait_for_checkpoint(run, proc, lambda p: 0 < p["counters"]["updates_owed"] < 40)
+    proc.kill()
+    proc.wait()
+    assert killed["counters"]["env_steps"] >= 500
+    resume_and_check_complete(run)
+
+
+def test_sigterm_exits_143_and_the_resume_finishes_the_run(tmp_path: Path):
+    run = tmp_path / "run"
+    proc = start_run(run)
+    wait_for_checkpoint(run, proc, lambda p: p["counters"]["updates_owed"] > 0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err[-2000:]
+    assert "stopped by SIGTERM at" in err and f"resume={run}" in err
+    stopped = read_checkpoint(run / "checkpoint.pt")["counters"]
+    assert stopped["updates_owed"] > 0 or stopped["eval_owed"]
+    resume_and_check_complete(run)
