@@ -25,6 +25,8 @@ from physdreamer.rssm import RSSM, filter_sequence
 from physdreamer.world_model import WorldModel, reset_mask, reward_input_dim
 
 PROPRIO_DIM = 3
+#: how imagination advances the environment prior: a sample (Dreamer) or its mean
+IMAGINE_ENV = ("sample", "mean")
 
 
 class _Agent(nn.Module):
@@ -75,6 +77,7 @@ class _Agent(nn.Module):
         gamma: float = 0.97,
         lmbda: float = 0.95,
         imagine_subsample: int | None = None,
+        imagine_env: str = "sample",
         entropy_scale: float = 0.0,
         return_norm: bool = False,
         slow_value_rate: float = 0.0,
@@ -153,6 +156,9 @@ class _Agent(nn.Module):
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample = imagine_subsample
+        if imagine_env not in IMAGINE_ENV:
+            raise ValueError(f"imagine_env must be one of {list(IMAGINE_ENV)}, got {imagine_env!r}")
+        self.env_sample = imagine_env == "sample"
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -167,6 +173,7 @@ class _Agent(nn.Module):
                 kl=self.env_kl,
                 train_env_model=train_env_model,
                 distance_overshoot=self.distance_overshoot,
+                env_sample=self.env_sample,
             ),
             ActorLoss(
                 self.actor,
@@ -179,6 +186,7 @@ class _Agent(nn.Module):
                 entropy_scale=self.entropy_scale,
                 slow_value=self.slow_value,
                 return_scale=self.return_scale,
+                env_sample=self.env_sample,
             ),
             ValueLoss(self.value),
         )

@@ -17,10 +17,15 @@ from physdreamer.world_model import WorldModel
 
 
 def imagine(
-    start: TensorDictBase, actor: nn.Module, world_model: WorldModel, horizon: int
+    start: TensorDictBase,
+    actor: nn.Module,
+    world_model: WorldModel,
+    horizon: int,
+    env_sample: bool = True,
 ) -> TensorDict:
     """Imagine ``horizon`` steps from each latent of ``start [N]`` (``("env" | "dyn", "state" |
     "belief")``, and ``("dyn", "post_mean")``, whose decoding is the start's ``x_hat``).
+    ``env_sample``: the environment prior's state is a sample (Dreamer) or, False, its mean.
 
     The actor reads stop-gradient features and samples (reparameterised), so gradients reach it
     only through the transitions, as in Dreamer v1. Returns a TensorDict ``[N, horizon]``:
@@ -36,16 +41,18 @@ def imagine(
     x_hat = None
     if dynamics is not None:
         x_hat = dynamics.decode(start.get(("dyn", "post_mean")), start.get(("dyn", "belief")))
+        latent = (*latent[:2], *dynamics.imagine_start(*latent[2:]))
     num = start.batch_size[0]
     device = latent[0].device
-    env_noise = torch.randn(horizon, num, world_model.env_rssm.state_dim, device=device)
+    noise_shape = (horizon, num, world_model.env_rssm.state_dim)
+    env_noise = (torch.randn if env_sample else torch.zeros)(noise_shape, device=device)
     action_noise = torch.randn(horizon, num, actor.action_dim, device=device)
-    feature = torch.cat(latent, -1)
+    feature = world_model.parts_feature(latent)
     features, actions, entropies, x_hats = [], [], [], []
     for h in range(horizon):
         action, entropy = actor.sample_with_entropy(feature.detach(), action_noise[h])
         latent, x_hat = world_model.imagine_step(latent, x_hat, action, env_noise[h])
-        feature = torch.cat(latent, -1)
+        feature = world_model.parts_feature(latent)
         features.append(feature)
         actions.append(action)
         entropies.append(entropy)

@@ -171,7 +171,8 @@ OVERSHOOT_STRIDE = 4
 class WorldModelLoss(LossModule):
     """Environment KL (free nats on the mean), laser reconstruction and reward likelihood;
     with a distance head its NLL, and ``distance_overshoot > 0`` adds it along open-loop
-    prior rollouts of that many steps (``loss_model_overshoot``).
+    prior rollouts of that many steps (``loss_model_overshoot``), sampled or at the prior's
+    mean as imagination is (``env_sample``).
 
     The dynamics slot is trained separately (paper §3): its KL and ``x`` reconstruction are
     :class:`DynamicsLoss`, run by the learner on its own schedule; here it is only filtered (no
@@ -206,13 +207,14 @@ class WorldModelLoss(LossModule):
         kl: KLOptions | None = None,
         train_env_model: bool = True,
         distance_overshoot: int = 0,
+        env_sample: bool = True,
     ) -> None:
         super().__init__()
         if distance_overshoot and world_model.distance_head is None:
             raise ValueError("distance_overshoot needs a distance head (distance_reward='head')")
         self.world_model = world_model
         self.kl, self.train_env_model = kl or KLOptions(3.0), train_env_model
-        self.distance_overshoot = distance_overshoot
+        self.distance_overshoot, self.env_sample = distance_overshoot, env_sample
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -248,7 +250,9 @@ class WorldModelLoss(LossModule):
         reads. ``distance [B, T, 1]`` is the observed ``d_{k}`` for ``k = 1 .. T``."""
         model, steps = self.world_model, self.distance_overshoot
         with torch.set_grad_enabled(self.train_env_model and torch.is_grad_enabled()):
-            features, valid = model.open_loop_env(latents, steps, OVERSHOOT_STRIDE)
+            features, valid = model.open_loop_env(
+                latents, steps, OVERSHOOT_STRIDE, sample=self.env_sample
+            )
         target = distance.squeeze(-1).unfold(1, steps, OVERSHOOT_STRIDE).unsqueeze(-1)
         nll = model.distance_head.nll(model.distance_head(features), target)
         valid = valid.to(nll.dtype)
@@ -333,9 +337,10 @@ class ActorLoss(LossModule):
         entropy_scale: float = 0.0,
         slow_value: MSEHead | None = None,
         return_scale: PercentileScale | None = None,
+        env_sample: bool = True,
     ) -> None:
         super().__init__()
-        self.actor, self.world_model = actor, world_model
+        self.actor, self.world_model, self.env_sample = actor, world_model, env_sample
         self.__dict__["value"] = value  # not registered twice: ValueLoss owns it
         self.__dict__["slow_value"] = slow_value
         self.__dict__["return_scale"] = return_scale
@@ -357,7 +362,9 @@ class ActorLoss(LossModule):
     def forward(self, latents: TensorDictBase) -> tuple[TensorDict, TensorDict]:
         model, keys = self.world_model, self.tensor_keys
         with parameters_held_out(model):
-            trajectory = imagine(self.starts(latents), self.actor, model, self.horizon)
+            trajectory = imagine(
+                self.starts(latents), self.actor, model, self.horizon, self.env_sample
+            )
             feature, proprio = trajectory["feature"], trajectory.get("proprio", None)
             reward = model.predict_reward(
                 feature[:, :-1], None if proprio is None else proprio[:, :-1]

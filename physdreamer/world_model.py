@@ -186,7 +186,14 @@ class WorldModel(nn.Module):
 
     def feature(self, latent: TensorDictBase) -> torch.Tensor:
         """``[S_env state, S_env belief, S_dyn state, S_dyn belief]`` ``[*B, feature_dim]``."""
-        return torch.cat(self.latent_parts(latent), -1)
+        return self.parts_feature(self.latent_parts(latent))
+
+    def parts_feature(self, parts: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """The feature of :meth:`latent_parts` ``parts``; the slot says which of ``S_dyn``
+        (``DynamicsModel.feature_parts``: all of it but the randomised slot's parameters)."""
+        if self.dynamics is not None:
+            parts = (*parts[:2], *self.dynamics.feature_parts(*parts[2:]))
+        return torch.cat(parts, -1)
 
     def reward_raw(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
         """The reward head's raw output (see ``heads.py``) from ``feature [*B, F]`` and, for
@@ -279,13 +286,14 @@ class WorldModel(nn.Module):
         return out
 
     def open_loop_env(
-        self, latents: TensorDictBase, steps: int, stride: int = 1
+        self, latents: TensorDictBase, steps: int, stride: int = 1, sample: bool = True
     ) -> tuple[torch.Tensor, ...]:
         """The environment prior rolled ``steps`` steps open loop from the filtered latents
         ``k = 0, stride, .. <= T - steps`` of ``latents [B, T + 1]`` (:meth:`observe`), driven by
         the observed inputs, as imagination with an exact physics engine would be. Returns the
         features of latents ``k + 1 .. k + steps``, ``[B, S, steps, F_env]`` (``S`` starts),
-        and ``valid`` (no episode start in the window) ``[B, S, steps]``."""
+        and ``valid`` (no episode start in the window) ``[B, S, steps]``. ``sample``: each
+        prior state is a sample, or (False) the prior's mean."""
         batch, length = latents.batch_size
         if length - steps < 1:
             raise ValueError(f"cannot roll {steps} steps open loop in a slice of {length - 1}")
@@ -300,7 +308,8 @@ class WorldModel(nn.Module):
         valid = keep.to(torch.int8).cumprod(-1).bool()
         features = []
         for k in range(steps):
-            _, _, state, belief = self.env_rssm.prior_step(state, belief, inputs[:, k])
+            mean, _, state, belief = self.env_rssm.prior_step(state, belief, inputs[:, k])
+            state = state if sample else mean
             features.append(torch.cat([state, belief], -1))
         return torch.stack(features, 1).reshape(batch, starts, steps, -1), valid
 

@@ -192,6 +192,28 @@ def test_open_loop_env_is_the_prior_driven_by_the_observed_inputs(sim_batch):
     assert grad.abs().sum() > 0
 
 
+def test_mean_imagination_advances_the_environment_prior_by_its_mean(sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", imagine_env="mean")
+    model = agent.world_model
+    start = model.observe(sim_batch(batch=2, length=6))[:, 1:].reshape(-1).detach()
+    actor = agent.losses()[1].actor
+    run = imagine(start, actor, model, 4, env_sample=False)
+    env = model.env_feature_dim
+    # the first step by hand, with the actions actually taken: no noise, the prior's mean
+    latent = model.latent_parts(start)
+    x_hat = model.dynamics.decode(start["dyn", "post_mean"], start["dyn", "belief"])
+    (state, belief, *_), _ = model.imagine_step(
+        latent, x_hat, run["action"][:, 0], torch.zeros(12, model.env_rssm.state_dim)
+    )
+    torch.testing.assert_close(run["feature"][:, 0, :env], torch.cat([state, belief], -1))
+    mean, _, _, _ = model.env_rssm.prior_step(latent[0], latent[1], x_hat)
+    torch.testing.assert_close(state, mean)
+    assert agent.losses()[1].env_sample is False and agent.losses()[0].env_sample is False
+    with pytest.raises(ValueError, match="imagine_env"):
+        make_agent("physdreamer", "analytic", imagine_env="median")
+
+
 def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", **ROBUST)

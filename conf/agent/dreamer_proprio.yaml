@@ -33,6 +33,7 @@ model:
   gamma: 0.97
   lmbda: 0.95
   imagine_subsample: null
+  imagine_env: sample           # sample (Dreamer) | mean: the environment prior state in imagination
   entropy_scale: 0.0
   return_norm: false
   slow_value_rate: 0.0

@@ -36,6 +36,7 @@ model:
   gamma: 0.97
   lmbda: 0.95
   imagine_subsample: null       # imagination starts per update (null: all B x T)
+  imagine_env: sample           # sample (Dreamer) | mean: the environment prior state in imagination
   entropy_scale: 0.0
   return_norm: false            # DreamerV3 percentile return scale
   slow_value_rate: 0.0          # EMA rate of a slow value target (0: none)

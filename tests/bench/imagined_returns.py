@@ -5,7 +5,7 @@ through the actor loss's own imagination (``ActorLoss``).
 When the actor settles on a behaviour that scores badly in the simulator, this shows whether
 the world model is what prefers it.
 
-    python tests/bench/imagined_returns.py outputs/<run> [--seed 0]
+    python tests/bench/imagined_returns.py outputs/<run> [--seed 0] [--imagine-env mean]
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--imagine-env", choices=("run", "sample", "mean"), default="run",
+                        help="environment prior in imagination (run: as the run's agent)")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
     run = Run(args.run_dir)
@@ -86,6 +88,8 @@ def main() -> None:
             actor_loss = ActorLoss(
                 actor, agent.value, model, horizon=agent.horizon, gamma=agent.gamma,
                 lmbda=agent.lmbda, slow_value=agent.slow_value,
+                env_sample=agent.env_sample if args.imagine_env == "run"
+                else args.imagine_env == "sample",
             )
             _, trajectory = actor_loss(latents)
             x_hat = trajectory.get("proprio", None)

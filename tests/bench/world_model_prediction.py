@@ -4,8 +4,9 @@ Trains world models only (encoder, environment RSSM, decoder, reward head; the a
 on a fixed replay folder, one per variant of agent options, then measures on held-out slices:
 the raw environment KL, and the open-loop error of the reward head's ``r_distance`` along the
 environment prior driven by the true velocities (what imagination with an exact physics
-engine sees), 1..H steps after ``observed`` filtered steps, against the trivial prediction
-"the last observed r_distance" and against the filter's own (posterior) error; with a distance
+engine sees; prior samples or means, as the variant's ``imagine_env``), 1..H steps after
+``observed`` filtered steps, against the trivial prediction "the last observed r_distance"
+and against the filter's own (posterior) error; with a distance
 head, the same three for the distance itself (m).
 
     python tests/bench/world_model_prediction.py --replay outputs/<run>/replay --updates 600 \\
@@ -61,7 +62,8 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         d_prior, d_post, d_constant = [], [], []
         last, last_d = target[:, observed - 1], distance[:, observed - 1]
         for k in range(observed + 1, observed + horizon + 1):
-            _, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
+            mean, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
+            state = state if agent.env_sample else mean  # as the agent imagines
             feature = torch.cat([state, belief, dyn["state"][:, k], dyn["belief"][:, k]], -1)
             posterior = model.feature(latents[:, k])
             prior = r_distance(model, feature, x[:, k])
