@@ -136,7 +136,11 @@ class ScriptedPolicy(TensorDictModuleBase):
 
 
 def scripted_policy(
-    robot: DictConfig, random_segments: float = 0.0, seed: int = 0, action_noise: float = 0.0
+    robot: DictConfig,
+    random_segments: float = 0.0,
+    seed: int = 0,
+    action_noise: float = 0.0,
+    segment: int = 25,
 ) -> ScriptedPolicy:
     """The scripted controller of ``robot``, for the simulator's beam layout (with random
     segments: see :class:`ScriptedPolicy`)."""
@@ -147,6 +151,7 @@ def scripted_policy(
         beam_angles(robot.n_beams),
         target_speed=robot.target_speed,
         random_segments=random_segments,
+        segment=segment,
         seed=seed,
         action_noise=action_noise,
     )

@@ -290,3 +290,29 @@ def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, 
 
     trained, initial = imagined_reward(agent.actor), imagined_reward(initial_actor)
     assert trained > initial + 0.1, (initial, trained)
+
+
+def test_held_random_prefill_holds_each_action_and_moves_the_boat(tmp_path):
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from physdreamer.data import reopen_replay
+    from physdreamer.train import train
+
+    root = Path(__file__).resolve().parents[1]
+    overrides = ["experiment=smoke", "train.env_steps=1000", "train.prefill_episodes=2",
+                 "eval.max_steps=20", "eval.warmup=5", "threads=1", "train.plots=false"]
+    speeds = {}
+    for hold in (1, 25):
+        with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
+            cfg = compose("config", overrides=[*overrides, f"train.prefill_hold={hold}"])
+        train(cfg, tmp_path / f"hold_{hold}")
+        replay = reopen_replay(tmp_path / f"hold_{hold}" / "replay", cfg.train.replay_capacity,
+                               cfg.train.seq_len, cfg.train.batch_size)
+        data = replay[: len(replay)]
+        assert len(replay) == 1000
+        repeated = (data["action"][1:] == data["action"][:-1]).all(-1).float().mean()
+        assert repeated > 0.9 if hold == 25 else repeated < 0.01
+        speeds[hold] = data["next", "proprio"][:, 0].abs().mean()
+    assert speeds[25] > 2 * speeds[1], speeds  # held thrust builds up speed; jitter does not

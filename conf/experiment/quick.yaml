@@ -40,6 +40,7 @@ agent:
 train:
   env_steps: 40000
   prefill_episodes: 5
+  prefill_hold: 1
   updates_per_episode: 100
   batch_size: 16
   seq_len: 50
