@@ -183,21 +183,40 @@ class AnalyticHeronDynamics(AnalyticDynamics):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(state [*B, 3], belief [*B, belief_dim], action [*B, 2] = (left, right))`` ->
         ``(next state, std, next state, next belief)``."""
-        nu, command, thrust = state, belief[..., 0:2], belief[..., 2:4]
-        if self.has_current:  # (c_u, c_v, 0): no yaw component
-            current = nn.functional.pad(belief[..., 4:6], (0, 1))
+        current = belief[..., 4:6] if self.has_current else None
+        nu, command, thrust, current = self._substeps(
+            state, belief[..., 0:2], belief[..., 2:4], current, action,
+            self.linear_damping, self.quadratic_damping,
+        )
+        parts = (command, thrust) if current is None else (command, thrust, current)
+        return nu, self.std.expand_as(nu), nu, torch.cat(parts, -1)
+
+    def _substeps(
+        self,
+        nu: torch.Tensor,
+        command: torch.Tensor,
+        thrust: torch.Tensor,
+        current: torch.Tensor | None,
+        action: torch.Tensor,
+        linear_damping: torch.Tensor,
+        quadratic_damping: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """One control step: ``(ν, command, thrust, body-frame current (c_u, c_v) or None,
+        action)`` after ``SUBSTEPS`` substeps, with damping matrices (diagonals) that broadcast
+        against ``ν [*B, 3]`` (``[3]``, or ``[*B, 3]`` for per-trajectory parameters)."""
+        if current is not None:  # (c_u, c_v, 0): no yaw component
+            current = nn.functional.pad(current, (0, 1))
         for _ in range(SUBSTEPS):
             command = slew_step(command, action, self._slew, self.straight_through)
             thrust = thrust.lerp(self.thrust_map(command), self._alpha)
-            nu_r = nu - current if self.has_current else nu
-            damping = torch.addcmul(self.linear_damping, self.quadratic_damping, nu_r.abs()) * nu_r
+            nu_r = nu if current is None else nu - current
+            damping = torch.addcmul(linear_damping, quadratic_damping, nu_r.abs()) * nu_r
             turn = nu[..., 2:] * SUBSTEP_DT
             nu = torch.addcmul(nu, thrust @ self.allocation - damping, self.step_over_mass)
             nu = self.turn(nu, turn)
-            if self.has_current:
+            if current is not None:
                 current = self.turn(current, turn)
-        parts = (command, thrust, current[..., :2]) if self.has_current else (command, thrust)
-        return nu, self.std.expand_as(nu), nu, torch.cat(parts, -1)
+        return nu, command, thrust, None if current is None else current[..., :2]
 
 
 class AnalyticHuskyDynamics(AnalyticDynamics):
@@ -241,14 +260,26 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(state [*B, 3], belief [*B, 2], action [*B, 2] = (forward, angular))`` ->
         ``(next state, std, next state, next belief)``."""
+        next_state, offset = self._substeps(state, belief, action, self._alpha)
+        return next_state, self.std.expand_as(next_state), next_state, offset
+
+    def _substeps(
+        self,
+        state: torch.Tensor,
+        offset: torch.Tensor,
+        action: torch.Tensor,
+        alpha: float | torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One control step: ``(state [*B, 3], command − twist [*B, 2], action)`` -> the next
+        ``(state, command − twist)``, with the lag's per-substep gain ``alpha`` (a float, or a
+        ``[*B, 1]`` tensor for per-trajectory parameters)."""
         twist = state[..., 0::2]
-        command = twist + belief
+        command = twist + offset
         target = action * self.command_scale
         for _ in range(SUBSTEPS):
             command = slew_step(command, target, self.max_change, self.straight_through)
-            twist = twist.lerp(command, self._alpha)
-        next_state = twist @ self.twist_to_state
-        return next_state, self.std.expand_as(next_state), next_state, command - twist
+            twist = twist.lerp(command, alpha)
+        return twist @ self.twist_to_state, command - twist
 
 
 def analytic_dynamics(robot: str, **overrides) -> DynamicsModel:

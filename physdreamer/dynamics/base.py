@@ -24,7 +24,23 @@ class DynamicsModel(nn.Module, ABC):
 
     @property
     def feature_dim(self) -> int:
+        """Size of what the actor, value and reward read of ``S_dyn`` (:meth:`feature_parts`)."""
         return self.state_dim + self.belief_dim
+
+    def feature_parts(
+        self, state: torch.Tensor, belief: torch.Tensor
+    ) -> tuple[torch.Tensor, ...]:
+        """The parts of ``S_dyn`` that are features (concatenated by the world model, after
+        ``S_env``): all of it, ``(state, belief)``. A slot whose latent carries what the agent
+        must not read (the randomised slot's drawn parameters) leaves it out here."""
+        return state, belief
+
+    def imagine_start(
+        self, state: torch.Tensor, belief: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The latent an imagined trajectory starts from, given a filtered one ``[*B, ...]``:
+        the same (the randomised slot draws its per-trajectory parameters here)."""
+        return state, belief
 
     def initial(self, batch_shape: torch.Size, device: torch.device | None = None):
         """Zero latent ``(state [*B, state_dim], belief [*B, belief_dim])``."""
