@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- agent.model.laser_input=both
+- agent.model.distance_overshoot=15
