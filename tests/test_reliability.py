@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -296,3 +297,17 @@ def test_sigterm_exits_143_and_the_resume_finishes_the_run(tmp_path: Path):
     stopped = read_checkpoint(run / "checkpoint.pt")["counters"]
     assert stopped["updates_owed"] > 0 or stopped["eval_owed"]
     resume_and_check_complete(run)
+
+
+def test_a_disk_without_room_for_an_episode_stops_the_run_before_it_writes(tmp_path: Path):
+    cfg = compose_cfg(*FAST, "train.env_steps=1000", "train.plots=false")
+    train(cfg, tmp_path)  # a finished run of two episodes
+    before = read_checkpoint(tmp_path / "checkpoint.pt")["counters"]
+    free_mb = shutil.disk_usage(tmp_path).free // 2**20
+    more = compose_cfg(*FAST, "train.env_steps=1500", "train.plots=false",
+                       f"train.disk_reserve_mb={free_mb + 10_000}")
+    with pytest.raises(OSError, match="MB free on the disk of .*checkpoint is intact.*resume="):
+        train(more, tmp_path)
+    assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"] == before
+    train(compose_cfg(*FAST, "train.env_steps=1500", "train.plots=false"), tmp_path)
+    assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"]["env_steps"] == 1500
