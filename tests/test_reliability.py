@@ -311,3 +311,28 @@ def test_a_disk_without_room_for_an_episode_stops_the_run_before_it_writes(tmp_p
     assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"] == before
     train(compose_cfg(*FAST, "train.env_steps=1500", "train.plots=false"), tmp_path)
     assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"]["env_steps"] == 1500
+
+
+def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
+    """Same metrics, to the last digit, with a SIGTERM and a resume in the middle (one thread;
+    each episode's env is seeded from ``seed + episodes``, the RNG states are checkpointed)."""
+    whole = tmp_path / "whole"
+    result = subprocess.run(
+        [sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={whole}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "WANDB_MODE": "offline"},
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = tmp_path / "stopped"
+    proc = start_run(run)
+    wait_for_checkpoint(run, proc, lambda p: 0 < p["counters"]["updates_owed"] < 40)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 143
+    resume_and_check_complete(run)
+
+    def rows(folder: Path) -> list[tuple]:
+        return [(r["step"], r["updates"], r["name"], r["value"])
+                for r in read_metrics(folder / "metrics.csv") if r["name"] != "time/wall_s"]
+
+    assert rows(run) == rows(whole)
