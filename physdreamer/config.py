@@ -19,6 +19,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from hydra.utils import get_method
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 EPISODE_STEPS = 500  # max_episode_steps of the registered simulator ids
 
@@ -36,6 +37,7 @@ class Mode(Choice):
     pretrain_dynamics = "pretrain_dynamics"
     transfer = "transfer"
     report = "report"
+    transfer_comparison = "transfer_comparison"
 
 
 class LoggerBackend(Choice):
@@ -111,6 +113,8 @@ class LoggerConf:
 class TrainConf:
     env_steps: int = 50_000  # total environment steps, prefill included
     prefill_episodes: int = 5  # random-policy episodes before the first update
+    prefill_hold: int = 1  # steps each uniform random prefill action is held (1: the authors')
+    disk_reserve_mb: int = 256  # stop (checkpoint intact) before a write leaves less free
     updates_per_episode: int = 100  # train ratio: updates per 500 collected steps (paper: 100)
     batch_size: int = 16
     seq_len: int = 50
@@ -141,6 +145,11 @@ class EvalConf:
     warmup: int = 50  # steps of each episode left out of the statistics (DESIGN §7)
     lake: str = "evaluation"
     max_steps: int = 500
+    # mode=train: after training, the trained agent evaluated under each of these conditions
+    # (what mode=eval writes: eval/eval_<condition>.*; one already there is skipped). An item
+    # is a perturbation option's name (conf/perturbation/) or a mapping merged onto the option
+    # its ``name`` names, e.g. {name: damping_x2, damping_scale: 3.0}
+    conditions: list[Any] = field(default_factory=list)
 
 
 @dataclass
@@ -173,6 +182,20 @@ class ReportConf:
 
 
 @dataclass
+class TransferComparisonConf:
+    """``mode=transfer_comparison`` (paper Fig. 5): besides the offline transfer with the
+    ``dynamics`` slot, which further steps run (physdreamer/comparison.py)."""
+
+    # a second offline transfer with a frozen pretrained dynamics model of the target robot
+    # (the paper's setting): pretrain (mode=pretrain_dynamics in the folder), a dynamics.pt
+    # path, or null (none)
+    frozen_dynamics: str | None = "pretrain"
+    # the source run's agent applied unchanged to the target robot (the paper: "completely
+    # failed"), evaluated as a run folder of its own
+    direct: bool = True
+
+
+@dataclass
 class Config:
     mode: Mode = Mode.train
     seed: int = 0
@@ -199,6 +222,7 @@ class Config:
     eval: EvalConf = field(default_factory=EvalConf)
     pretrain: PretrainConf = field(default_factory=PretrainConf)
     report: ReportConf = field(default_factory=ReportConf)
+    transfer_comparison: TransferComparisonConf = field(default_factory=TransferComparisonConf)
 
 
 def register_configs() -> None:
@@ -295,6 +319,8 @@ _BOUNDS = (
     ("train.env_steps", 0, False),
     ("train.batch_size", 1, True),
     ("train.seq_len", 1, True),
+    ("train.prefill_hold", 1, True),
+    ("train.disk_reserve_mb", 0, True),
     ("train.updates_per_episode", 0, True),
     ("train.eval_every_episodes", 1, True),
     ("train.checkpoint_every_updates", 1, True),
@@ -332,8 +358,15 @@ def validate(cfg: DictConfig) -> None:
     ]
     if missing:
         raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
-    if cfg.mode == Mode.transfer and cfg.transfer.name == "none":
-        raise ValueError("mode=transfer needs a transfer pairing, e.g. transfer=heron_to_husky")
+    if cfg.mode in (Mode.transfer, Mode.transfer_comparison) and cfg.transfer.name == "none":
+        raise ValueError(f"mode={cfg.mode} needs a transfer pairing, e.g. transfer=heron_to_husky")
+    if cfg.mode == Mode.transfer_comparison:
+        _check_transfer_comparison(cfg)
+    for spec in cfg.eval.conditions:
+        try:
+            condition(spec)
+        except (ValueError, OmegaConfBaseException) as error:
+            raise ValueError(f"eval.conditions: {error}") from None
     if cfg.train.env_steps % EPISODE_STEPS or cfg.pretrain.env_steps % EPISODE_STEPS:
         raise ValueError(
             f"train.env_steps ({cfg.train.env_steps}) and pretrain.env_steps "
@@ -351,6 +384,23 @@ def validate(cfg: DictConfig) -> None:
     check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
     if cfg.agent.uses_dynamics:
         check_target_kwargs(cfg.dynamics.model, "dynamics.model")
+
+
+def _check_transfer_comparison(cfg: DictConfig) -> None:
+    """A PhysDreamer agent; the source robot is a robot option; ``frozen_dynamics`` is
+    pretrain, null or a file."""
+    if not cfg.agent.uses_dynamics:
+        raise ValueError(
+            f"mode=transfer_comparison transfers a PhysDreamer agent's environment model, "
+            f"not agent={cfg.agent.name}"
+        )
+    group_option("robot", cfg.transfer.source_robot)
+    frozen = cfg.transfer_comparison.frozen_dynamics
+    if frozen not in (None, "pretrain") and not Path(frozen).is_file():
+        raise ValueError(
+            f"transfer_comparison.frozen_dynamics={frozen}: no such file (a dynamics.pt of "
+            "mode=pretrain_dynamics, pretrain, or null)"
+        )
 
 
 def _check_report(report: DictConfig) -> None:
@@ -387,3 +437,73 @@ def with_groups(cfg: DictConfig, **groups: DictConfig) -> DictConfig:
     for name, node in groups.items():
         OmegaConf.update(out, name, node, merge=False, force_add=True)
     return out
+
+
+# ---------------------------------------------------------------- group options and conditions
+
+#: the project's config folder (launch.py's ``config_path``)
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+_SCHEMAS = {"perturbation": PerturbationConf, "robot": RobotConf, "dynamics": DynamicsConf}
+
+
+def _config_dirs() -> list[Path]:
+    """Where Hydra looks for config files: the running app's file sources, then ``conf/``."""
+    from hydra.core.hydra_config import HydraConfig
+
+    dirs = []
+    if HydraConfig.initialized():
+        sources = HydraConfig.get().runtime.config_sources
+        dirs = [Path(s.path) for s in sources if s.schema == "file"]
+    return [*dirs, CONF_DIR]
+
+
+def group_options(group: str) -> list[str]:
+    """The option names of config group ``group`` (``conf/<group>/*.yaml``)."""
+    return sorted({p.stem for d in _config_dirs() for p in (d / group).glob("*.yaml")})
+
+
+def group_option(group: str, name: str) -> DictConfig:
+    """Option ``name`` of config group ``group`` as ``group=name`` would select it, merged
+    onto the group's schema; ValueError naming the options when there is none."""
+    for folder in _config_dirs():
+        path = folder / group / f"{name}.yaml"
+        if path.is_file():
+            return OmegaConf.merge(OmegaConf.structured(_SCHEMAS[group]), OmegaConf.load(path))
+    raise ValueError(f"no {group} option {name!r}; the options are {group_options(group)}")
+
+
+def condition(spec: Any) -> DictConfig:
+    """An evaluation condition (a perturbation node) from an ``eval.conditions`` item: an
+    option's name, or a mapping merged onto the option its ``name`` names (onto the schema's
+    defaults when no option has that name)."""
+    if isinstance(spec, str):
+        return group_option("perturbation", spec)
+    if not isinstance(spec, DictConfig | dict) or not spec.get("name"):
+        raise ValueError(
+            f"an evaluation condition is a perturbation option's name or a mapping with a name, "
+            f"got {spec!r}"
+        )
+    name = str(spec["name"])
+    base = (
+        group_option("perturbation", name)
+        if name in group_options("perturbation")
+        else OmegaConf.structured(PerturbationConf)
+    )
+    return OmegaConf.merge(base, spec)
+
+
+def condition_name(perturbation: DictConfig) -> str:
+    """The name of what a run is evaluated under: the perturbation's name, followed by the
+    values that differ from its option's, e.g. ``damping_x2[damping_scale=3.0]`` (two
+    overridden conditions never share a name, so never an ``eval/eval_<name>`` file). A name
+    that no option has is taken as it is."""
+    name = str(perturbation.name)
+    if name not in group_options("perturbation"):
+        return name
+    option = group_option("perturbation", name)
+    changed = [
+        f"{key}={'null' if perturbation[key] is None else perturbation[key]}"
+        for key in option
+        if key != "name" and perturbation.get(key) != option[key]
+    ]
+    return f"{name}[{','.join(changed)}]" if changed else name

@@ -3,6 +3,7 @@ schedule] → imagine → update actor and value → evaluate → checkpoint. Re
 
 from __future__ import annotations
 
+import errno
 import shutil
 import time
 from functools import partial
@@ -13,10 +14,10 @@ from omegaconf import DictConfig
 from torchrl.collectors import Collector
 
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
-from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from physdreamer.config import EPISODE_STEPS
 from physdreamer.data import make_replay, reopen_replay, sample_slices, save_replay
-from physdreamer.environment import make_env
+from physdreamer.environment import make_env, scripted_policy
 from physdreamer.evaluate import evaluate
 from physdreamer.logging import MetricsLogger
 from physdreamer.plots import learning_curves, proprio_prediction
@@ -84,7 +85,11 @@ def final_plots(cfg: DictConfig, agent, replay, run: Run) -> None:
 
 
 def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
-    """TorchRL collector of one episode per batch (per env), random until the prefill is done."""
+    """TorchRL collector of the next episode (per env), from where ``counters`` stand: random
+    during the prefill, then the agent's exploring policy. One collector per episode, its env
+    seeded with ``seed + episodes``, so an episode is the same whether or not the run was
+    resumed before it. With ``train.prefill_hold > 1`` the prefill's uniform random actions are
+    each held that many steps (so the robot moves, not only jitters)."""
     env_fn = partial(
         make_env,
         cfg.robot,
@@ -94,17 +99,37 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
         transforms=(agent.primer(),),
     )
     backend = cfg.collector.backend.value
+    frames = EPISODE_STEPS * cfg.collector.num_envs
+    random = cfg.train.prefill_episodes * EPISODE_STEPS > counters["env_steps"]
+    held = random and cfg.train.prefill_hold > 1
+    policy = agent.policy(explore=True)
+    if held:
+        policy = scripted_policy(
+            cfg.robot, random_segments=1.0, segment=cfg.train.prefill_hold,
+            seed=cfg.seed + counters["episodes"],
+        )
     return Collector(
         env_fn,
-        agent.policy(explore=True),
-        frames_per_batch=EPISODE_STEPS * cfg.collector.num_envs,
-        total_frames=cfg.train.env_steps - counters["env_steps"],
-        init_random_frames=max(
-            cfg.train.prefill_episodes * EPISODE_STEPS - counters["env_steps"], 0
-        ),
+        policy,
+        frames_per_batch=frames,
+        total_frames=frames,
+        init_random_frames=frames if random and not held else 0,
         backend=backend,
         **({"num_collectors": cfg.collector.num_collectors} if backend != "direct" else {}),
     )
+
+
+def check_free_space(run: Run, reserve_mb: int) -> None:
+    """Refuse to write (replay memmaps grow into a full disk as a SIGBUS, with no message) when
+    less than ``reserve_mb`` MB are free where ``run`` lives; the last checkpoint is intact."""
+    free = shutil.disk_usage(run.root).free
+    if free < reserve_mb * 2**20:
+        raise OSError(
+            errno.ENOSPC,
+            f"only {free / 2**20:.0f} MB free on the disk of {run.root}, less than "
+            f"train.disk_reserve_mb={reserve_mb}: stopped before writing the next episode; the "
+            f"last checkpoint is intact. Free some space, then continue with resume={run.root}",
+        )
 
 
 def discard_orphan_replay(run: Run, fresh: bool) -> None:
@@ -120,6 +145,26 @@ def discard_orphan_replay(run: Run, fresh: bool) -> None:
         )
     print(f"[physdreamer] resume_fresh: discarding {run.replay} and the metrics, training afresh")
     shutil.rmtree(run.replay)
+
+
+def training_finished(cfg: DictConfig, run_dir: str | Path) -> bool:
+    """Whether ``run_dir`` holds this config's finished training: a checkpoint of the same agent,
+    robot and slot at ``train.env_steps`` or more, with no update or evaluation owed (resuming
+    it would only redraw the plots). Reads the checkpoint alone; builds nothing."""
+    path = Run(run_dir).checkpoint
+    if not path.is_file():
+        return False
+    try:
+        payload = read_checkpoint(path)
+    except ValueError:  # damaged: let train() refuse it, naming the way out
+        return False
+    counters, meta = payload["counters"], payload["meta"]
+    return (
+        all(meta.get(key) == value for key, value in checkpoint_meta(cfg).items())
+        and counters["env_steps"] >= cfg.train.env_steps
+        and counters.get("updates_owed", 0) == 0
+        and counters.get("eval_owed", 0) == 0
+    )
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
@@ -209,8 +254,19 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
 
     owed_work()  # what a killed run had collected for but not done
     prefill = t.prefill_episodes * EPISODE_STEPS
-    collector = make_collector(cfg, agent, counters) if counters["env_steps"] < t.env_steps else ()
-    for batch in () if stop.requested else collector:
+    collector: Collector | None = None
+
+    def collected():
+        """Batches until ``train.env_steps``, one collector per episode."""
+        nonlocal collector
+        while counters["env_steps"] < t.env_steps and not stop.requested:
+            collector = make_collector(cfg, agent, counters)
+            yield from collector
+            collector.shutdown()
+            collector = None
+
+    for batch in collected():
+        check_free_space(run, t.disk_reserve_mb)
         replay.extend(batch.exclude(*RECURRENT_KEYS).reshape(-1).cpu())
         counters["env_steps"] += batch.numel()
         counters["episodes"] += int(batch["next", "done"].sum())
@@ -232,7 +288,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         checkpoint()
     checkpoint()
     stop.restore()
-    if isinstance(collector, Collector):
+    if collector is not None:
         collector.shutdown()
     bar.close()
     logger.close()
