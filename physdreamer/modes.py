@@ -2,55 +2,41 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from physdreamer.build import build_agent, checkpoint_meta
-from physdreamer.checkpoint import load_checkpoint
-from physdreamer.config import run_folder_config, with_groups
-from physdreamer.plots import reward_boxplot, trajectories
+from physdreamer.comparison import transfer_comparison
+from physdreamer.conditions import evaluate_condition, evaluate_conditions, trained_agent
+from physdreamer.config import run_folder_config
 from physdreamer.pretrain import pretrain
-from physdreamer.report import SETTINGS_SUFFIX, ReportError, write_report
-from physdreamer.train import Run, run_evaluation, train
+from physdreamer.report import ReportError, write_report
+from physdreamer.train import Run, train, training_finished
 from physdreamer.transfer import transfer
 
 
 def evaluate_run(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
-    """``mode=eval run_dir=...``: the run's agent under this command's ``perturbation`` (and
-    ``eval`` settings); writes ``eval/eval_<perturbation>.npz``, a JSON summary, the settings
-    used (``eval/eval_<perturbation>.settings.yaml``: perturbation, eval, seed; what
-    ``mode=report`` reads the warm-up from) and plots there."""
-    import envs
-
+    """``mode=eval run_dir=...``: the run's agent under this command's ``perturbation`` (any
+    option, any value overridden) and ``eval`` settings, written into the run folder by
+    :func:`evaluate_condition`; an evaluation already there is done again."""
     run = Run(cfg.run_dir)
     run_cfg = run_folder_config(run.root)
-    if not run.checkpoint.exists():
-        raise FileNotFoundError(f"{run.root} has no checkpoint.pt: nothing to evaluate")
-    run_cfg = with_groups(run_cfg, perturbation=cfg.perturbation, eval=cfg.eval)
-    agent = build_agent(run_cfg)
-    load_checkpoint(
-        run.checkpoint,
-        modules={"agent": agent},
-        expected_meta=checkpoint_meta(run_cfg),
-        restore_rng=False,
-    )
-    tag = f"eval_{cfg.perturbation.name}"
-    stats = run_evaluation(run_cfg, agent, run, tag, cfg.seed + 10_000)
-    (run.evals / f"{tag}.json").write_text(json.dumps(stats, indent=2))
-    settings = {"perturbation": cfg.perturbation, "eval": cfg.eval, "seed": cfg.seed}
-    OmegaConf.save(OmegaConf.create(settings), run.evals / f"{tag}{SETTINGS_SUFFIX}")
-    arrays = dict(np.load(run.evals / f"{tag}.npz"))
-    label = f"{run_cfg.agent.name} / {cfg.perturbation.name}"
-    reward_boxplot({label: arrays}, run.plots / f"{tag}_boxplot.png", warmup=cfg.eval.warmup)
-    lake = envs.evaluation_lake()
-    trajectories(
-        {label: arrays["pose"]}, lake.shore, lake.follow_line, run.plots / f"{tag}_trajectories.png"
-    )
-    print(json.dumps(stats, indent=2))
-    return stats
+    agent = trained_agent(run_cfg, run.checkpoint)
+    return evaluate_condition(run_cfg, agent, run, cfg.perturbation, cfg.eval, cfg.seed)
+
+
+def train_and_evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
+    """``mode=train``: :func:`physdreamer.train.train` in ``run_dir`` (continuing its
+    checkpoint; a finished training is recognised from the checkpoint and skipped), then the
+    trained agent under each of ``eval.conditions`` (:func:`evaluate_conditions`). Returns the
+    last training evaluation (empty when skipped)."""
+    if training_finished(cfg, run_dir):
+        print(f"[physdreamer] {run_dir}: training finished ({cfg.train.env_steps} env steps)")
+        last = {}
+    else:
+        last = train(cfg, run_dir)
+    evaluate_conditions(cfg, run_dir)
+    return last
 
 
 def report(cfg: DictConfig, run_dir: str | Path) -> Path:
@@ -64,9 +50,10 @@ def report(cfg: DictConfig, run_dir: str | Path) -> Path:
 
 
 MODES = {
-    "train": train,
+    "train": train_and_evaluate,
     "eval": evaluate_run,
     "pretrain_dynamics": pretrain,
     "transfer": transfer,
     "report": report,
+    "transfer_comparison": transfer_comparison,
 }

@@ -5,8 +5,9 @@ A *run folder* has ``.hydra/config.yaml`` and ``metrics.csv`` or ``eval/*.json``
 transfer runs, and training runs that ``mode=eval`` evaluated further. Its *evaluations*, each
 under a *condition* (the perturbation evaluated under):
 
-- ``eval/eval_<perturbation>.npz`` (and ``.json``) of ``mode=eval``, with the warm-up of its
-  ``.settings.yaml`` (older folders: the run's ``eval.warmup``); a ``.json`` alone gives the
+- ``eval/eval_<condition>.npz`` (and ``.json``) of ``mode=eval`` (or of ``eval.conditions``
+  after training), with the condition's name and warm-up of its ``.settings.yaml`` (older
+  folders: the perturbation's name and the run's ``eval.warmup``); a ``.json`` alone gives the
   summary it holds (no per-step values);
 - the run's own final evaluation under its training perturbation, when ``mode=eval`` wrote none
   for it: the last ``eval/step_XXXXXX.npz`` of a training run, ``eval/transfer.npz`` of a
@@ -67,6 +68,8 @@ BOOKKEEPING = (
     "transfer.source_run",  # paths: one per source or online run, i.e. per seed
     "transfer.online_run",
     "dynamics.checkpoint",
+    "eval.conditions",  # what a run was evaluated under after training: its conditions
+    "transfer_comparison",  # the steps of the Fig. 5 orchestrator, not what a step trained
 )
 #: config groups whose ``name`` stands for the keys of the group it determines, in the order
 #: their names appear in a group's label
@@ -284,7 +287,11 @@ def run_evaluations(run: RunFolder) -> list[Evaluation]:
     for path in sorted(evals.glob("eval_*.json")):
         npz, settings_path = path.with_suffix(".npz"), path.with_name(path.stem + SETTINGS_SUFFIX)
         settings = OmegaConf.load(settings_path) if settings_path.is_file() else None
-        condition = str(settings.perturbation.name) if settings else path.stem.removeprefix("eval_")
+        condition = (
+            str(settings.get("condition") or settings.perturbation.name)
+            if settings
+            else path.stem.removeprefix("eval_")
+        )
         if npz.is_file():
             out.append(_from_npz(run, condition, npz, settings.eval if settings else run.cfg.eval))
         else:
@@ -614,6 +621,7 @@ def write_report(report: DictConfig) -> Path:
     fig2_prediction.{png,csv} (``report.prediction``); returns the folder."""
     root = Path(report.dir)
     runs = load_runs(root, report.get("ignore") or ())
+    runs = [r for r in runs if r.mode != "pretrain_dynamics"]  # a dynamics model, no policy
     evaluations, without = [], []
     for run in runs:
         found = run_evaluations(run)

@@ -1,0 +1,115 @@
+"""Evaluation conditions: a trained agent under a perturbation (an option, or one with values
+overridden), written into a run folder as ``eval/eval_<condition>.{npz,settings.yaml,json}``
+and plots: what ``mode=eval`` does for one condition and ``mode=train`` for each of
+``eval.conditions`` after training, and what ``mode=report`` reads."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+
+from physdreamer.build import build_agent, checkpoint_meta
+from physdreamer.checkpoint import load_checkpoint
+from physdreamer.config import condition, condition_name, with_groups
+from physdreamer.plots import reward_boxplot, trajectories
+from physdreamer.report import SETTINGS_SUFFIX
+from physdreamer.train import Run, run_evaluation
+
+
+def trained_agent(run_cfg: DictConfig, checkpoint: Path) -> nn.Module:
+    """The agent of a run folder's config with its checkpoint's weights (no optimizer, no RNG)."""
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"{checkpoint.parent} has no checkpoint.pt: nothing to evaluate")
+    agent = build_agent(run_cfg)
+    load_checkpoint(
+        checkpoint,
+        modules={"agent": agent},
+        expected_meta=checkpoint_meta(run_cfg),
+        restore_rng=False,
+    )
+    return agent
+
+
+def evaluation_settings(
+    perturbation: DictConfig, eval_cfg: DictConfig, seed: int
+) -> dict[str, Any]:
+    """What an ``eval/eval_<condition>`` evaluation ran with (its ``.settings.yaml``): the
+    condition's name, the perturbation, the eval protocol (less its list of conditions) and
+    the seed."""
+    protocol = OmegaConf.to_container(eval_cfg, resolve=True)
+    protocol.pop("conditions", None)
+    return {
+        "condition": condition_name(perturbation),
+        "perturbation": OmegaConf.to_container(perturbation, resolve=True),
+        "eval": protocol,
+        "seed": int(seed),
+    }
+
+
+def evaluation_done(run: Run, settings: dict[str, Any]) -> bool:
+    """Whether ``run`` holds a finished evaluation with these settings (its JSON summary is
+    written last, after the ``.npz`` and the settings)."""
+    tag = f"eval_{settings['condition']}"
+    saved = run.evals / f"{tag}{SETTINGS_SUFFIX}"
+    return (
+        (run.evals / f"{tag}.json").is_file()
+        and saved.is_file()
+        and (OmegaConf.to_container(OmegaConf.load(saved)) == settings)
+    )
+
+
+def evaluate_condition(
+    run_cfg: DictConfig,
+    agent: nn.Module,
+    run: Run,
+    perturbation: DictConfig,
+    eval_cfg: DictConfig,
+    seed: int,
+) -> dict[str, float]:
+    """``agent`` under ``perturbation`` on ``run_cfg``'s robot with the ``eval_cfg`` protocol:
+    ``eval/eval_<condition>.npz`` (per step), its settings (``.settings.yaml``, what
+    ``mode=report`` reads the condition and warm-up from), plots, and last the JSON summary;
+    ``<condition>`` is :func:`physdreamer.config.condition_name` of the perturbation."""
+    import envs
+
+    settings = evaluation_settings(perturbation, eval_cfg, seed)
+    tag = f"eval_{settings['condition']}"
+    summary = run.evals / f"{tag}.json"
+    summary.unlink(missing_ok=True)  # present only once this evaluation is complete
+    cfg = with_groups(run_cfg, perturbation=perturbation, eval=eval_cfg)
+    stats = run_evaluation(cfg, agent, run, tag, seed + 10_000)
+    OmegaConf.save(OmegaConf.create(settings), run.evals / f"{tag}{SETTINGS_SUFFIX}")
+    arrays = dict(np.load(run.evals / f"{tag}.npz"))
+    label = f"{run_cfg.agent.name} / {settings['condition']}"
+    reward_boxplot({label: arrays}, run.plots / f"{tag}_boxplot.png", warmup=eval_cfg.warmup)
+    lake = envs.evaluation_lake()
+    trajectories(
+        {label: arrays["pose"]}, lake.shore, lake.follow_line, run.plots / f"{tag}_trajectories.png"
+    )
+    partial = summary.with_name(f".{summary.name}.tmp")
+    partial.write_text(json.dumps(stats, indent=2))
+    partial.replace(summary)
+    print(f"[physdreamer] {run.root}: evaluated under {settings['condition']}")
+    print(json.dumps(stats, indent=2))
+    return stats
+
+
+def evaluate_conditions(cfg: DictConfig, run_dir: str | Path) -> dict[str, dict[str, float]]:
+    """The trained run in ``run_dir`` under each of ``cfg.eval.conditions``; a condition whose
+    evaluation is there with the same settings is skipped. Returns the new summaries."""
+    run, agent, done = Run(run_dir), None, {}
+    for spec in cfg.eval.conditions:
+        perturbation = condition(spec)
+        if evaluation_done(run, evaluation_settings(perturbation, cfg.eval, cfg.seed)):
+            print(f"[physdreamer] {run.root}: {condition_name(perturbation)} evaluated, skipped")
+            continue
+        if agent is None:
+            agent = trained_agent(cfg, run.checkpoint)
+        stats = evaluate_condition(cfg, agent, run, perturbation, cfg.eval, cfg.seed)
+        done[condition_name(perturbation)] = stats
+    return done
