@@ -6,6 +6,7 @@ pretrain_dynamics, transfer. Each run writes into its own Hydra run folder under
 
 from __future__ import annotations
 
+import errno
 import sys
 
 import hydra
@@ -26,7 +27,12 @@ def main(cfg: DictConfig) -> None:
     run_dir = HydraConfig.get().runtime.output_dir
     from physdreamer import modes
 
-    modes.MODES[cfg.mode.value](cfg, run_dir)
+    try:
+        modes.MODES[cfg.mode.value](cfg, run_dir)
+    except OSError as error:
+        if error.errno != errno.ENOSPC:
+            raise
+        sys.exit(f"disk full: {error.strerror}")
 
 
 if __name__ == "__main__":

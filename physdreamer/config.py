@@ -244,7 +244,60 @@ def _resume_or(resume: str | None, fresh: str) -> str:
         raise SystemExit(
             f"config error: resume={resume} is not a physdreamer run folder (no .hydra/config.yaml)"
         )
+    hydra_dir = Path(resume) / ".hydra"
+    if str(hydra_dir) not in _RESUMED:  # before Hydra writes this launch's files over them
+        _RESUMED[str(hydra_dir)] = {f.name: f.read_bytes() for f in hydra_dir.glob("*.yaml")}
     return resume
+
+
+#: ``.hydra`` folder of a ``resume=`` run -> its files as they were before this launch
+_RESUMED: dict[str, dict[str, bytes]] = {}
+
+#: config keys (a prefix covers its subtree) a resume may change: how the run is driven and
+#: how long it goes on, not what it learns
+RESUMABLE_CHANGES = (
+    "resume", "resume_fresh", "progress", "threads", "device", "logger",
+    "train.env_steps", "train.plots", "train.checkpoint_every_updates", "train.disk_reserve_mb",
+    "eval.conditions",
+)
+
+
+def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        out = {}
+        for key, value in node.items():
+            out |= _leaves(value, f"{prefix}{key}.")
+        return out
+    return {prefix[:-1]: node}
+
+
+def check_resume(cfg: DictConfig) -> None:
+    """A ``resume=`` must keep the run's settings: ValueError naming every key whose value
+    differs from the run's own ``.hydra/config.yaml`` (other than :data:`RESUMABLE_CHANGES`;
+    keys the run did not have yet take their defaults), after putting the folder's ``.hydra``
+    files back as they were, so the refused launch leaves the run untouched."""
+    if not cfg.get("resume"):
+        return
+    hydra_dir = Path(cfg.resume) / ".hydra"
+    saved = _RESUMED.get(str(hydra_dir))
+    if saved is None:
+        return  # not launched through Hydra's run dir (a test calling train() directly)
+    before = _leaves(OmegaConf.to_container(OmegaConf.create(saved["config.yaml"].decode())))
+    now = _leaves(OmegaConf.to_container(cfg, enum_to_str=True))
+    changed = sorted(
+        key for key in before.keys() & now.keys()
+        if before[key] != now[key]
+        and not any(key == k or key.startswith(f"{k}.") for k in RESUMABLE_CHANGES)
+    )
+    if not changed:
+        return
+    for name, data in saved.items():
+        (hydra_dir / name).write_bytes(data)
+    details = ", ".join(f"{k}={now[k]!r} (run: {before[k]!r})" for k in changed)
+    raise ValueError(
+        f"resume={cfg.resume} with settings that differ from the run's: {details}. Resume "
+        f"with the run's own settings, or start a new run folder for these"
+    )
 
 
 OmegaConf.register_new_resolver("resume_or", _resume_or, replace=True)
@@ -345,6 +398,7 @@ def _check_numbers(cfg: DictConfig) -> None:
 
 def validate(cfg: DictConfig) -> None:
     """Checks that need the whole config; raises ValueError naming the problem."""
+    check_resume(cfg)
     _check_numbers(cfg)
     if cfg.mode == Mode.eval:
         if not cfg.run_dir:

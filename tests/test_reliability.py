@@ -336,3 +336,101 @@ def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
                 for r in read_metrics(folder / "metrics.csv") if r["name"] != "time/wall_s"]
 
     assert rows(run) == rows(whole)
+
+
+def test_a_resume_with_other_settings_is_refused_and_leaves_the_run_untouched(tmp_path: Path):
+    run = tmp_path / "run"
+    launch = [sys.executable, "launch.py", *FAST, "train.plots=false"]
+    env = {**os.environ, "WANDB_MODE": "offline"}
+    first = subprocess.run([*launch, f"hydra.run.dir={run}"], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=240)
+    assert first.returncode == 0, first.stderr[-2000:]
+    files = {f.name: f.read_bytes() for f in (run / ".hydra").glob("*.yaml")}
+    for overrides, named in ((["robot=husky"], "robot.name='husky' (run: 'heron')"),
+                             (["perturbation=current"], "perturbation.name='current'"),
+                             (["agent.model.horizon=4"], "agent.model.horizon=4 (run: 5)")):
+        refused = subprocess.run([*launch, *overrides, f"resume={run}"], cwd=ROOT, env=env,
+                                 capture_output=True, text=True, timeout=240)
+        assert refused.returncode != 0
+        assert "with settings that differ from the run's" in refused.stderr, refused.stderr
+        assert named in refused.stderr
+        assert {f.name: f.read_bytes() for f in (run / ".hydra").glob("*.yaml")} == files
+    longer = subprocess.run([*launch, "train.env_steps=1000", f"resume={run}"], cwd=ROOT,
+                            env=env, capture_output=True, text=True, timeout=240)
+    assert longer.returncode == 0, longer.stderr[-2000:]  # going on for longer is a resume
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 1000
+
+
+def replay_rows(run: Path):
+    data = reopen_replay(run / "replay", 1_000_000, 10, 4)
+    return data[: len(data)].exclude("index")
+
+
+@pytest.mark.slow
+def test_ten_random_sigkills_leave_the_run_as_if_it_had_never_stopped(tmp_path: Path):
+    """SIGKILL at 10 random moments (collection, updates, evaluations, checkpoint writes), a
+    resume after each; the finished run equals an uninterrupted one: counters, every metric
+    row (no duplicate, none missing) and every replay row."""
+    import random
+
+    rng = random.Random(0)
+    env = {**os.environ, "WANDB_MODE": "offline"}
+    whole = tmp_path / "whole"
+    subprocess.run([sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={whole}"],
+                   cwd=ROOT, env=env, capture_output=True, timeout=300, check=True)
+    run = tmp_path / "killed"
+    command = [sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={run}"]
+    kills = 0
+    while kills < 10:
+        proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(2.0, 12.0))
+        if proc.poll() is not None:  # finished before the kill: nothing left to interrupt
+            break
+        proc.kill()
+        proc.wait()
+        kills += 1
+        if (run / ".hydra").is_dir():
+            command = [sys.executable, "launch.py", *BLOCKS, "resume_fresh=true", f"resume={run}"]
+    assert kills >= 5, "the run finished too early for the test to mean anything"
+    resume_and_check_complete(run)
+
+    def rows(folder: Path) -> list[tuple]:
+        return [(r["step"], r["updates"], r["name"], r["value"])
+                for r in read_metrics(folder / "metrics.csv") if r["name"] != "time/wall_s"]
+
+    assert rows(run) == rows(whole)
+    killed, reference = replay_rows(run), replay_rows(whole)
+    assert killed.shape == reference.shape == torch.Size([1500])
+    for key in reference.keys(True, True):
+        if key not in (("next", "truncated"), ("next", "done"), "truncated", "done"):
+            assert torch.equal(killed[key], reference[key]), key
+
+
+@pytest.mark.slow
+def test_a_full_disk_stops_the_run_cleanly_and_it_resumes_once_there_is_room(tmp_path: Path):
+    """A real small disk (a 6 MB tmpfs; needs root): the run stops with a message, not a
+    SIGBUS, its checkpoint loads, and once the disk is grown it finishes."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=6m", "tmpfs", str(disk)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        run = disk / "run"
+        args = [*FAST, "train.env_steps=6000", "train.plots=false", "train.disk_reserve_mb=3"]
+        env = {**os.environ, "WANDB_MODE": "offline"}
+        full = subprocess.run([sys.executable, "launch.py", *args, f"hydra.run.dir={run}"],
+                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert full.returncode == 1, (full.returncode, full.stderr[-2000:])  # not -7 (SIGBUS)
+        assert "disk full: only" in full.stderr and "checkpoint is intact" in full.stderr
+        stopped = read_checkpoint(run / "checkpoint.pt")["counters"]
+        assert 0 < stopped["env_steps"] < 6000
+        subprocess.run(["mount", "-o", "remount,size=64m", str(disk)], check=True)
+        resumed = subprocess.run([sys.executable, "launch.py", *args, f"resume={run}"],
+                                 cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert resumed.returncode == 0, resumed.stderr[-2000:]
+        assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 6000
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
