@@ -15,6 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.envs import Transform
 
+from envs.lidar import beam_angles
 from envs.shore_following import LASER_MAX_RANGE
 from physdreamer.dynamics.base import DynamicsModel
 from physdreamer.heads import make_head
@@ -65,6 +66,7 @@ class _Agent(nn.Module):
         kl_free_mode: str = "batch_mean",
         kl_balance: float | None = None,
         laser_input: str = "inverse",
+        laser_nearest: bool = False,
         laser_target: str = "inverse",
         laser_std: float = 1.0,
         reward_input: str = "env",
@@ -99,7 +101,11 @@ class _Agent(nn.Module):
                 f"{slow_value_rate}, {entropy_scale}, {explore_noise}"
             )
         encoder = LaserEncoder(
-            n_beams, cnn_depth, inputs=laser_input, max_range=LASER_MAX_RANGE
+            n_beams,
+            cnn_depth,
+            inputs=laser_input,
+            max_range=LASER_MAX_RANGE,
+            angles=torch.from_numpy(beam_angles(n_beams)) if laser_nearest else None,
         )
         if embed_dim is not None and embed_dim != encoder.out_dim:
             raise ValueError(

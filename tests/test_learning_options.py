@@ -262,6 +262,20 @@ def test_both_laser_inputs_add_a_range_channel_to_the_paper_encoder():
         LaserEncoder(64, 4, inputs="range")
 
 
+def test_the_nearest_return_ends_the_embedding():
+    angles = torch.linspace(-2.0, 2.0, 64)
+    encoder, plain = LaserEncoder(64, 4, angles=angles), LaserEncoder(64, 4)
+    assert encoder.out_dim == plain.out_dim + 3
+    laser = torch.full((2, 64), 20.0)
+    laser[0, 5], laser[1, 40] = 7.0, 3.0
+    nearest = encoder(laser)[:, -3:]
+    expected = torch.tensor([[0.35, angles[5].cos(), angles[5].sin()],
+                             [0.15, angles[40].cos(), angles[40].sin()]])
+    torch.testing.assert_close(nearest, expected)
+    agent = make_agent("physdreamer", "analytic", laser_nearest=True)
+    assert agent.world_model.encoder.nearest
+
+
 @pytest.mark.parametrize("velocity", ["learned", "analytic"])
 def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, sim_batch):
     """A sign error or a broken gradient path (reward -> imagination -> actor) fails this."""

@@ -24,6 +24,7 @@ model:
   kl_free_mode: batch_mean
   kl_balance: null
   laser_input: inverse          # inverse (1/r - 0.5, the paper) | both (+ r / r_max channel)
+  laser_nearest: false          # append the nearest return (range, direction) to the laser embedding
   laser_target: inverse
   laser_std: 1.0
   distance_reward: learned

@@ -25,6 +25,7 @@ model:
   kl_free_mode: batch_mean      # batch_mean (v1) | per_step (free bits)
   kl_balance: null              # null (plain KL) | weight of the prior's term (DreamerV2: 0.8)
   laser_input: inverse          # inverse (1/r - 0.5, the paper) | both (+ r / r_max channel)
+  laser_nearest: false          # append the nearest return (range, direction) to the laser embedding
   laser_target: inverse         # inverse (1/r - 0.5, v1) | range (r / r_max)
   laser_std: 1.0
   distance_reward: learned      # learned | head (a head learns the distance, r_distance computed)

@@ -6,6 +6,7 @@ When the actor settles on a behaviour that scores badly in the simulator, this s
 the world model is what prefers it.
 
     python tests/bench/imagined_returns.py outputs/<run> [--seed 0] [--imagine-env mean]
+        [--starts scripted]
 """
 
 from __future__ import annotations
@@ -14,13 +15,15 @@ import argparse
 
 import torch
 from torch import nn
+from torchrl.envs import ExplorationType, set_exploration_type
 
 from physdreamer.build import build_agent, checkpoint_meta
 from physdreamer.checkpoint import load_checkpoint
 from physdreamer.config import run_folder_config
 from physdreamer.data import reopen_replay, sample_slices
+from physdreamer.environment import scripted_policy
 from physdreamer.losses import ActorLoss
-from physdreamer.train import Run
+from physdreamer.train import RECURRENT_KEYS, Run, evaluation_env
 
 CONSTANT_ACTIONS = {
     "spin left (-1, 1)": (-1.0, 1.0),
@@ -50,10 +53,23 @@ class ConstantActor(nn.Module):
         return self.sample(feature), torch.zeros(feature.shape[:-1])
 
 
+def scripted_slices(cfg, agent, slices: int = 8, length: int = 50):
+    """``[slices, length]`` of the scripted controller on the evaluation lake (spawned on the
+    line): states where cruising along the shore is the right behaviour."""
+    env = evaluation_env(cfg, agent, cfg.seed + 10_000)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(slices * length, scripted_policy(cfg.robot))
+    env.close()
+    return rollout.exclude(*RECURRENT_KEYS).reshape(slices, length)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--starts", choices=("replay", "scripted"), default="replay",
+                        help="imagination starts: the run's replay, or the filtered latents of "
+                        "the scripted controller following the evaluation lake's shore")
     parser.add_argument("--imagine-env", choices=("run", "sample", "mean"), default="run",
                         help="environment prior in imagination (run: as the run's agent)")
     args = parser.parse_args()
@@ -68,7 +84,7 @@ def main() -> None:
     t, model = cfg.train, agent.world_model
     replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
     with torch.no_grad():
-        batch = sample_slices(replay)
+        batch = sample_slices(replay) if args.starts == "replay" else scripted_slices(cfg, agent)
         latents = model.observe(batch)
         feature = model.feature(latents)[:, 1:]
         proprio = latents.get("proprio")[:, 1:] if model.dynamics is not None else None
