@@ -114,6 +114,9 @@ class TrainConf:
     env_steps: int = 50_000  # total environment steps, prefill included
     prefill_episodes: int = 5  # random-policy episodes before the first update
     prefill_hold: int = 1  # steps each uniform random prefill action is held (1: the authors')
+    # random (the agent's own exploration only) | mixed: a diagnostic that prefills with the
+    # scripted controller's demonstrations (half its segments held random actions)
+    prefill_policy: str = "random"
     disk_reserve_mb: int = 256  # stop (checkpoint intact) before a write leaves less free
     updates_per_episode: int = 100  # train ratio: updates per 500 collected steps (paper: 100)
     batch_size: int = 16
@@ -430,6 +433,7 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (
         ("pretrain.policy", ("scripted", "mixed", "noisy", "random")),
+        ("train.prefill_policy", ("random", "mixed")),
         ("eval.lake", ("evaluation", "random", "held_out")),
     ):
         if OmegaConf.select(cfg, key) not in choices:

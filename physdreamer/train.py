@@ -89,7 +89,9 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
     during the prefill, then the agent's exploring policy. One collector per episode, its env
     seeded with ``seed + episodes``, so an episode is the same whether or not the run was
     resumed before it. With ``train.prefill_hold > 1`` the prefill's uniform random actions are
-    each held that many steps (so the robot moves, not only jitters)."""
+    each held that many steps (so the robot moves, not only jitters); ``train.prefill_policy=
+    mixed`` (a diagnostic: demonstrations) prefills with the scripted controller, half of its
+    segments a held random action, as ``pretrain.policy=mixed`` does."""
     env_fn = partial(
         make_env,
         cfg.robot,
@@ -101,11 +103,13 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
     backend = cfg.collector.backend.value
     frames = EPISODE_STEPS * cfg.collector.num_envs
     random = cfg.train.prefill_episodes * EPISODE_STEPS > counters["env_steps"]
-    held = random and cfg.train.prefill_hold > 1
+    mixed = random and cfg.train.prefill_policy == "mixed"
+    held = random and (cfg.train.prefill_hold > 1 or mixed)
     policy = agent.policy(explore=True)
-    if held:
+    if held:  # the controller with every (mixed: every other) segment a held random action
         policy = scripted_policy(
-            cfg.robot, random_segments=1.0, segment=cfg.train.prefill_hold,
+            cfg.robot, random_segments=0.5 if mixed else 1.0,
+            segment=cfg.train.prefill_hold if cfg.train.prefill_hold > 1 else 25,
             seed=cfg.seed + counters["episodes"],
         )
     return Collector(
