@@ -37,7 +37,9 @@ class _Agent(nn.Module):
     robust alternatives (``heads.py``, :class:`~physdreamer.models.BoundedNormalActor`,
     :class:`~physdreamer.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
     ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
-    the value that supplies the lambda-return targets (0: none, v1).
+    the value that supplies the lambda-return targets (0: none, v1). ``replay_value_scale``:
+    weight of the replay value loss on real rewards (:class:`~physdreamer.losses.ValueLoss`;
+    0: none, v1; DreamerV3: 0.3).
     """
 
     def __init__(
@@ -83,6 +85,7 @@ class _Agent(nn.Module):
         entropy_scale: float = 0.0,
         return_norm: bool = False,
         slow_value_rate: float = 0.0,
+        replay_value_scale: float = 0.0,
         x_hat_timing: str = "previous",
         explore_noise: float = 0.3,
         embed_proprio: bool = False,
@@ -95,10 +98,12 @@ class _Agent(nn.Module):
         )
         if not (0 < gamma <= 1 and 0 <= lmbda <= 1):
             raise ValueError(f"need 0 < gamma <= 1 and 0 <= lmbda <= 1, got {gamma}, {lmbda}")
-        if not 0 <= slow_value_rate <= 1 or not entropy_scale >= 0 or not explore_noise >= 0:
+        nonnegative = (entropy_scale, explore_noise, replay_value_scale)
+        if not 0 <= slow_value_rate <= 1 or not all(v >= 0 for v in nonnegative):
             raise ValueError(
-                f"need slow_value_rate in [0, 1], entropy_scale >= 0, explore_noise >= 0; got "
-                f"{slow_value_rate}, {entropy_scale}, {explore_noise}"
+                f"need slow_value_rate in [0, 1] and entropy_scale, explore_noise, "
+                f"replay_value_scale >= 0; got {slow_value_rate}, {entropy_scale}, "
+                f"{explore_noise}, {replay_value_scale}"
             )
         encoder = LaserEncoder(
             n_beams,
@@ -153,7 +158,7 @@ class _Agent(nn.Module):
         if slow_value_rate > 0:
             self.slow_value = copy.deepcopy(self.value).requires_grad_(False)
         self.return_scale = PercentileScale() if return_norm else None
-        self.slow_value_rate = slow_value_rate
+        self.slow_value_rate, self.replay_value_scale = slow_value_rate, replay_value_scale
         self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
         if distance_overshoot < 0:
             raise ValueError(f"distance_overshoot must be >= 0, got {distance_overshoot}")
@@ -172,7 +177,8 @@ class _Agent(nn.Module):
 
     def losses(self, train_env_model: bool = True) -> tuple[WorldModelLoss, ActorLoss, ValueLoss]:
         """``(world model, actor, value)`` losses over this agent's modules (new wrappers,
-        shared parameters). ``train_env_model=False``: transfer (see :class:`WorldModelLoss`)."""
+        shared parameters). ``train_env_model=False``: transfer (see :class:`WorldModelLoss`);
+        its replay's rewards are another robot's, so the value has no replay loss there."""
         return (
             WorldModelLoss(
                 self.world_model,
@@ -194,7 +200,13 @@ class _Agent(nn.Module):
                 return_scale=self.return_scale,
                 env_sample=self.env_sample,
             ),
-            ValueLoss(self.value),
+            ValueLoss(
+                self.value,
+                replay_scale=self.replay_value_scale if train_env_model else 0.0,
+                gamma=self.gamma,
+                lmbda=self.lmbda,
+                bootstrap=self.slow_value,
+            ),
         )
 
     def policy(self, explore: bool) -> TensorDictModuleBase:

@@ -126,7 +126,7 @@ class Learner:
             metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
         actor_metrics, trajectory = self.update_actor(latents)
         metrics.update(actor_metrics)
-        metrics.update(self.update_value(trajectory))
+        metrics.update(self.update_value(trajectory, self.replay_returns(batch, latents)))
         return _to_floats(metrics)
 
     def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
@@ -162,10 +162,27 @@ class Learner:
         grad_norm = self._step("actor", losses["loss_actor"], retain_graph=True)
         return dict(losses.items()) | {"grad_norm_actor": grad_norm}, trajectory
 
-    def update_value(self, trajectory: TensorDict) -> dict[str, torch.Tensor]:
-        """Value step on the imagined ``trajectory``."""
-        losses = self.value_loss(trajectory)
-        grad_norm = self._step("value", losses["loss_value"])
+    def replay_returns(self, batch: TensorDict, latents: TensorDict) -> TensorDict | None:
+        """What the replay value loss reads (``ValueLoss.forward``'s ``replay [B, T + 1]``)
+        from ``batch [B, T]`` and its latents; None when the agent has no such loss."""
+        if not self.value_loss.replay_scale > 0:
+            return None
+        reward = batch.get(self.world_model_loss.tensor_keys.next_reward)
+        reward = reward.reshape(*batch.batch_size, 1)
+        return TensorDict(
+            feature=self.agent.world_model.feature(latents),
+            reward=torch.cat([torch.zeros_like(reward[:, :1]), reward], 1),
+            keep=latents["keep"],
+            batch_size=latents.batch_size,
+        )
+
+    def update_value(
+        self, trajectory: TensorDict, replay: TensorDict | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Value step on the imagined ``trajectory`` (and on the ``replay`` returns, see
+        :meth:`replay_returns`)."""
+        losses = self.value_loss(trajectory, replay)
+        grad_norm = self._step("value", _sum_losses(losses))
         slow = self.agent.slow_value
         if slow is not None:
             with torch.no_grad():

@@ -399,27 +399,70 @@ class ValueLoss(LossModule):
     the value head's likelihood (``heads.py``), from the raw outputs :class:`ActorLoss` made
     (``"state_value"``): their graph also runs through the imagination, so differentiate
     ``loss_value`` w.r.t. the value's parameters only (this is Dreamer's ``v(sg s)``; the
-    learner does it with ``torch.autograd.grad``)."""
+    learner does it with ``torch.autograd.grad``).
+
+    ``replay_scale > 0`` adds DreamerV3's replay value loss, grounding the critic in real
+    rewards: on the replay's posterior latents ``s_1..s_T`` the value also regresses the
+    lambda-returns of the observed rewards ``r_k`` (those :class:`WorldModelLoss` fits at
+    ``s_k``), bootstrapped with ``bootstrap`` (the slow value if given, else the value, without
+    gradient) where DreamerV3 bootstraps with the imagined returns; ``loss_value_replay`` is the
+    scaled mean over the latents whose return stays inside one episode.
+    """
 
     @dataclass
     class _AcceptedKeys:
-        """Trajectory keys read."""
+        """Trajectory keys read (imagination), then replay keys read (``forward(replay=)``)."""
 
         value: NestedKey = "state_value"
         lambda_target: NestedKey = "lambda_target"
         discount: NestedKey = "discount"
+        feature: NestedKey = "feature"
+        reward: NestedKey = "reward"
+        keep: NestedKey = "keep"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
-    def __init__(self, value: MSEHead) -> None:
+    def __init__(
+        self,
+        value: MSEHead,
+        *,
+        replay_scale: float = 0.0,
+        gamma: float = 0.97,
+        lmbda: float = 0.95,
+        bootstrap: MSEHead | None = None,
+    ) -> None:
         super().__init__()
         self.value = value
+        self.__dict__["bootstrap"] = bootstrap or value  # not registered: the agent owns it
+        self.replay_scale, self.gamma, self.lmbda = replay_scale, gamma, lmbda
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
-    def forward(self, trajectory: TensorDictBase) -> TensorDict:
+    def forward(
+        self, trajectory: TensorDictBase, replay: TensorDictBase | None = None
+    ) -> TensorDict:
+        """``trajectory [N, H - 1]`` from :class:`ActorLoss`; ``replay [B, T + 1]`` (used iff
+        ``replay_scale > 0``) holds ``"feature"`` of the replay latents, ``"reward"`` (``r_k``
+        at ``k``, any value at ``k = 0``) and ``"keep"`` (``WorldModel.observe``'s mask)."""
         keys = self.tensor_keys
         nll = self.value.nll(trajectory.get(keys.value), trajectory.get(keys.lambda_target))
-        return TensorDict(loss_value=(trajectory.get(keys.discount)[..., 0] * nll).mean())
+        losses = TensorDict(loss_value=(trajectory.get(keys.discount)[..., 0] * nll).mean())
+        if self.replay_scale > 0:
+            if replay is None:
+                raise ValueError("replay_scale > 0: ValueLoss needs the replay latents (replay=)")
+            losses["loss_value_replay"] = self.replay_scale * self._replay(replay)
+        return losses
+
+    def _replay(self, replay: TensorDictBase) -> torch.Tensor:
+        keys = self.tensor_keys
+        feature = replay.get(keys.feature)[:, 1:]
+        with torch.no_grad():
+            boot = self.bootstrap.predict(self.bootstrap(feature))
+        reward = replay.get(keys.reward)[:, 1:-1]
+        returns = lambda_return(reward, boot[:, :-1], boot[:, -1], self.gamma, self.lmbda)
+        kept = replay.get(keys.keep)[:, 1:].to(torch.int8).flip(1).cumprod(1).flip(1)
+        mask = kept[:, :-1].to(returns.dtype)
+        nll = self.value.nll(self.value(feature[:, :-1]), returns)
+        return (nll * mask).sum() / mask.sum().clamp_min(1.0)

@@ -17,7 +17,7 @@ from envs.shore_following import velocity_reward as simulator_velocity_reward
 from physdreamer.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
 from physdreamer.imagination import imagine
 from physdreamer.learner import Learner
-from physdreamer.losses import KLOptions, PercentileScale, kl_loss
+from physdreamer.losses import KLOptions, PercentileScale, ValueLoss, kl_loss
 from physdreamer.models import BoundedNormalActor, LaserEncoder, TanhNormalActor
 from physdreamer.world_model import distance_reward, velocity_reward
 
@@ -224,6 +224,69 @@ def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     ):
         torch.testing.assert_close(slow, before + 0.02 * (fast - before))
     assert not any(p.requires_grad for p in agent.slow_value.parameters())
+
+
+def test_replay_value_loss_regresses_the_discounted_real_rewards_within_an_episode():
+    torch.manual_seed(0)
+    value, bootstrap = make_head("mse", 5, 1, 8), make_head("mse", 5, 1, 8)
+    loss = ValueLoss(value, replay_scale=0.5, gamma=0.9, lmbda=1.0, bootstrap=bootstrap)
+    feature, reward = torch.randn(2, 7, 5), torch.randn(2, 7, 1)
+    keep = torch.ones(2, 7, dtype=torch.bool)
+    keep[:, 0] = False
+    keep[1, 3] = False  # an episode starts at k = 3 in the second slice
+    replay = TensorDict(feature=feature, reward=reward, keep=keep, batch_size=[2, 7])
+    trajectory = TensorDict(
+        state_value=torch.zeros(3, 4, 1), lambda_target=torch.zeros(3, 4, 1),
+        discount=torch.ones(3, 4, 1), batch_size=[3, 4],
+    )
+    got = loss(trajectory, replay)["loss_value_replay"]
+    with torch.no_grad():
+        boot_last = bootstrap(feature[:, 6])
+        errors = []
+        for b in range(2):
+            for k in range(1 if b == 0 else 4, 6):  # k = 1..T-1, not across the reset at 3
+                ret = sum(0.9 ** (j - k) * reward[b, j] for j in range(k, 6))
+                ret = ret + 0.9 ** (6 - k) * boot_last[b]
+                errors.append(0.5 * (value(feature[b, k]) - ret).square().sum())
+    torch.testing.assert_close(got, 0.5 * torch.stack(errors).mean())
+    with pytest.raises(ValueError, match="replay latents"):
+        loss(trajectory)
+
+
+def test_replay_value_loss_fits_the_returns_of_a_fixed_replay():
+    torch.manual_seed(0)
+    value = make_head("mse", 5, 2, 32)
+    loss = ValueLoss(value, replay_scale=1.0, gamma=0.9, lmbda=0.95)
+    feature = torch.randn(4, 11, 5)
+    replay = TensorDict(
+        feature=feature, reward=feature[..., :1].sign(), keep=torch.ones(4, 11, dtype=torch.bool),
+        batch_size=[4, 11],
+    )
+    trajectory = TensorDict(
+        state_value=torch.zeros(1, 1, 1), lambda_target=torch.zeros(1, 1, 1),
+        discount=torch.zeros(1, 1, 1), batch_size=[1, 1],
+    )
+    optimizer = torch.optim.Adam(value.parameters(), lr=3e-3)
+    history = []
+    for _ in range(300):
+        replay_loss = loss(trajectory, replay)["loss_value_replay"]
+        optimizer.zero_grad()
+        replay_loss.backward()
+        optimizer.step()
+        history.append(replay_loss.item())
+    assert history[-1] < 0.1 * history[0]
+
+
+def test_the_learner_steps_the_value_on_the_replay_loss_online_but_not_in_transfer(sim_batch):
+    batch, values = sim_batch(batch=2, length=10), {}
+    for scale in (0.0, 0.3):
+        torch.manual_seed(0)
+        agent = make_agent("physdreamer", "analytic", **ROBUST, replay_value_scale=scale)
+        metrics = Learner(agent).update(batch)
+        assert ("loss_value_replay" in metrics) == (scale > 0)
+        values[scale] = torch.cat([p.flatten() for p in agent.value.parameters()])
+    assert not torch.allclose(values[0.0], values[0.3])
+    assert "loss_value_replay" not in Learner(agent, train_env_model=False).update(batch)
 
 
 def test_range_target_sees_distance_where_the_inverse_does_not(sim_batch):

@@ -38,4 +38,5 @@ model:
   entropy_scale: 0.0
   return_norm: false
   slow_value_rate: 0.0
+  replay_value_scale: 0.0
   explore_noise: 0.3

@@ -41,4 +41,5 @@ model:
   entropy_scale: 0.0
   return_norm: false            # DreamerV3 percentile return scale
   slow_value_rate: 0.0          # EMA rate of a slow value target (0: none)
+  replay_value_scale: 0.0        # weight of the replay value loss on real rewards (0: none; DreamerV3: 0.3)
   explore_noise: 0.3
