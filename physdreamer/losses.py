@@ -310,7 +310,9 @@ class ActorLoss(LossModule):
     raw outputs instead of running it again: differentiate ``loss_actor`` w.r.t. the actor's
     parameters only (the learner does, with ``torch.autograd.grad``). Returns ``(losses,
     trajectory [N, H - 1])`` with ``"feature"``, ``"reward"`` (predicted), ``"state_value"``
-    (the value head's raw output, attached), ``"lambda_target"`` and ``"discount"``.
+    (the value head's raw output, attached), ``"lambda_target"`` and ``"discount"``; the losses
+    also hold two diagnostics of the critic: ``imagined_reward`` (mean) and ``value_spread``
+    (the std of the values of the starts: near 0, the value tells no state from another).
     """
 
     @dataclass
@@ -390,6 +392,8 @@ class ActorLoss(LossModule):
             loss_actor=-objective.mean(),
             actor_entropy=entropy.detach().mean(),
             return_scale=torch.as_tensor(scale).detach(),
+            imagined_reward=reward.detach().mean(),
+            value_spread=value[:, 0].detach().std(),
         )
         return losses, out
 

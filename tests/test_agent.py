@@ -63,6 +63,8 @@ def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, 
         "kl_env",
         "actor_entropy",
         "return_scale",
+        "imagined_reward",
+        "value_spread",
     }
     if slot == "learned":
         expected |= {"loss_dyn_kl", "loss_dyn_reco", "kl_dyn"}

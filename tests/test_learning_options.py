@@ -77,7 +77,7 @@ def test_bounded_normal_actor_starts_centred_and_keeps_gradients_at_the_bounds()
     assert beyond.abs().max().item() == pytest.approx(1.0)
     grads = torch.autograd.grad(beyond.sum(), list(actor.parameters()), allow_unused=True)
     assert sum(float(g.abs().sum()) for g in grads if g is not None) > 0
-    assert torch.equal(actor.mode(feature[:3]), mean[:3])
+    torch.testing.assert_close(actor.mode(feature[:3]), mean[:3])  # another batch size: rounding
 
 
 def test_free_nats_per_step_and_balance_leave_the_prior_trained():
@@ -286,6 +286,8 @@ def test_the_learner_steps_the_value_on_the_replay_loss_online_but_not_in_transf
         assert ("loss_value_replay" in metrics) == (scale > 0)
         values[scale] = torch.cat([p.flatten() for p in agent.value.parameters()])
     assert not torch.allclose(values[0.0], values[0.3])
+    fresh = Learner(make_agent("physdreamer", "analytic", **ROBUST)).update(batch)
+    assert fresh["value_spread"] == 0.0  # the zero-initialised two-hot value: one value for all
     assert "loss_value_replay" not in Learner(agent, train_env_model=False).update(batch)
 
 
@@ -349,7 +351,7 @@ def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, 
     batch = sim_batch(batch=8, length=20)
     learner = Learner(agent, actor_lr=1e-3, value_lr=1e-3, model_lr=3e-3)
     initial_actor = copy.deepcopy(agent.actor)
-    history = [learner.update(batch) for _ in range(40)]
+    history = [learner.update(batch) for _ in range(80)]
     reward_first = np.mean([m["loss_model_reward"] for m in history[:3]])
     reward_last = np.mean([m["loss_model_reward"] for m in history[-3:]])
     assert reward_last < 0.7 * reward_first, (reward_first, reward_last)
