@@ -6,7 +6,12 @@ When the actor settles on a behaviour that scores badly in the simulator, this s
 the world model is what prefers it.
 
     python tests/bench/imagined_returns.py outputs/<run> [--seed 0] [--imagine-env mean]
-        [--starts scripted]
+        [--starts scripted] [--train-actor 300 --actor-lr 3e-4]
+
+``--train-actor N`` first trains the actor alone for ``N`` updates on the run's replay (world
+model and value fixed, the learner's own actor step): whether the actor reaches the best
+constant action's λ-return where it fell short is a question of its optimisation, not of the
+model or the critic.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from physdreamer.checkpoint import load_checkpoint
 from physdreamer.config import run_folder_config
 from physdreamer.data import reopen_replay, sample_slices
 from physdreamer.environment import scripted_policy
+from physdreamer.learner import Learner
 from physdreamer.losses import ActorLoss
 from physdreamer.train import RECURRENT_KEYS, Run, evaluation_env
 
@@ -53,6 +59,17 @@ class ConstantActor(nn.Module):
         return self.sample(feature), torch.zeros(feature.shape[:-1])
 
 
+class ModeActor(ConstantActor):
+    """The actor's deterministic action (its ``mode``, what the evaluation runs)."""
+
+    def __init__(self, actor: nn.Module) -> None:
+        nn.Module.__init__(self)
+        self.actor = actor
+
+    def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        return self.actor.mode(feature)
+
+
 def scripted_slices(cfg, agent, slices: int = 8, length: int = 50):
     """``[slices, length]`` of the scripted controller on the evaluation lake (spawned on the
     line): states where cruising along the shore is the right behaviour."""
@@ -61,6 +78,17 @@ def scripted_slices(cfg, agent, slices: int = 8, length: int = 50):
         rollout = env.rollout(slices * length, scripted_policy(cfg.robot))
     env.close()
     return rollout.exclude(*RECURRENT_KEYS).reshape(slices, length)
+
+
+def train_actor(agent: nn.Module, batches, updates: int, lr: float) -> None:
+    """``updates`` actor steps (``Learner.update_actor``) from the slices ``batches()``."""
+    learner = Learner(agent, actor_lr=lr)
+    for step in range(updates):
+        with torch.no_grad():
+            latents = agent.world_model.observe(batches()).detach()
+        metrics, _ = learner.update_actor(latents)
+        if step % 100 == 0 or step == updates - 1:
+            print(f"actor update {step}: loss_actor {metrics['loss_actor'].item():.4f}")
 
 
 def main() -> None:
@@ -72,6 +100,13 @@ def main() -> None:
                         "the scripted controller following the evaluation lake's shore")
     parser.add_argument("--imagine-env", choices=("run", "sample", "mean"), default="run",
                         help="environment prior in imagination (run: as the run's agent)")
+    parser.add_argument("--train-actor", type=int, default=0, metavar="N",
+                        help="first train the actor alone for N updates on the run's replay")
+    parser.add_argument("--train-on", choices=("replay", "scripted"), default="replay",
+                        help="the actor's starts in --train-actor (scripted: the --starts "
+                        "scripted slices, a diagnostic)")
+    parser.add_argument("--actor-lr", type=float, default=None,
+                        help="its learning rate (default: the run's learner.actor_lr)")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
     run = Run(args.run_dir)
@@ -83,8 +118,12 @@ def main() -> None:
     )
     t, model = cfg.train, agent.world_model
     replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+    batch = sample_slices(replay) if args.starts == "replay" else scripted_slices(cfg, agent)
+    if args.train_actor:
+        scripted = args.train_on == "scripted"
+        batches = (lambda: batch) if scripted else (lambda: sample_slices(replay))
+        train_actor(agent, batches, args.train_actor, args.actor_lr or cfg.learner.actor_lr)
     with torch.no_grad():
-        batch = sample_slices(replay) if args.starts == "replay" else scripted_slices(cfg, agent)
         latents = model.observe(batch)
         feature = model.feature(latents)[:, 1:]
         proprio = latents.get("proprio")[:, 1:] if model.dynamics is not None else None
@@ -98,7 +137,7 @@ def main() -> None:
               f"max {value.max():.2f}")
         print("| policy | imagined reward | value | λ-return | last imagined x_hat |")
         print("|---|---|---|---|---|")
-        actors = {"actor (sampled)": agent.actor}
+        actors = {"actor (sampled)": agent.actor, "actor (mode)": ModeActor(agent.actor)}
         actors |= {name: ConstantActor(action) for name, action in CONSTANT_ACTIONS.items()}
         for name, actor in actors.items():
             actor_loss = ActorLoss(
