@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from hydra.utils import get_method
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -274,33 +275,71 @@ def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix[:-1]: node}
 
 
+def _command_line_keys() -> list[str]:
+    """The keys this launch's command line overrides (``+``/``++``/``~`` stripped), ``resume``
+    aside; none outside a Hydra launch."""
+    if not HydraConfig.initialized():
+        return []
+    keys = (o.split("=", 1)[0].lstrip("+~") for o in HydraConfig.get().overrides.task)
+    return [k for k in keys if k not in ("resume", "resume_fresh")]
+
+
+def _under(key: str, prefixes: Iterable[str]) -> bool:
+    return any(key == p or key.startswith(f"{p}.") for p in prefixes)
+
+
 def check_resume(cfg: DictConfig) -> None:
-    """A ``resume=`` must keep the run's settings: ValueError naming every key whose value
-    differs from the run's own ``.hydra/config.yaml`` (other than :data:`RESUMABLE_CHANGES`;
-    keys the run did not have yet take their defaults), after putting the folder's ``.hydra``
-    files back as they were, so the refused launch leaves the run untouched."""
+    """``resume=<folder>`` continues that run with *its* settings: the run's own
+    ``.hydra/config.yaml`` replaces this launch's composition (group options included), except
+    for :data:`RESUMABLE_CHANGES`, which the command line may change (``train.env_steps=...``
+    to go on for longer); keys the run did not have yet keep their defaults. A command-line
+    override that contradicts the run is refused: ValueError naming every such key with both
+    values, after putting the folder's ``.hydra`` files back as they were, so the refused
+    launch leaves the run untouched. An accepted resume leaves them as the run's, its
+    ``config.yaml`` with the resumable changes."""
     if not cfg.get("resume"):
         return
     hydra_dir = Path(cfg.resume) / ".hydra"
     saved = _RESUMED.get(str(hydra_dir))
     if saved is None:
         return  # not launched through Hydra's run dir (a test calling train() directly)
-    before = _leaves(OmegaConf.to_container(OmegaConf.create(saved["config.yaml"].decode())))
+    run_cfg = OmegaConf.create(saved["config.yaml"].decode())
+    before = _leaves(OmegaConf.to_container(run_cfg))
     now = _leaves(OmegaConf.to_container(cfg, enum_to_str=True))
     changed = sorted(
         key for key in before.keys() & now.keys()
-        if before[key] != now[key]
-        and not any(key == k or key.startswith(f"{k}.") for k in RESUMABLE_CHANGES)
+        if before[key] != now[key] and not _under(key, RESUMABLE_CHANGES)
     )
-    if not changed:
-        return
+    explicit = _command_line_keys()
+    run_choices = OmegaConf.create(saved.get("hydra.yaml", b"{}").decode())
+    run_choices = OmegaConf.select(run_choices, "hydra.runtime.choices", default={})
+    choices = HydraConfig.get().runtime.choices
+    refused = {key: (now[key], before[key]) for key in changed if _under(key, explicit)}
+    refused |= {  # groups of the global package (experiment) have no keys of their own
+        group: (choices[group], run_choices.get(group))
+        for group in explicit
+        if group in choices and group not in cfg and choices[group] != run_choices.get(group)
+    }
+    if refused:
+        for name, data in saved.items():
+            (hydra_dir / name).write_bytes(data)
+        details = ", ".join(f"{k}={v!r} (run: {r!r})" for k, (v, r) in sorted(refused.items()))
+        raise ValueError(
+            f"resume={cfg.resume} with settings that differ from the run's: {details}. Resume "
+            f"with the run's own settings (resume= alone takes them), or start a new run "
+            f"folder for these"
+        )
+    for group, option in choices.items():  # another option's node: take the run's whole
+        resumable = _under(group, RESUMABLE_CHANGES)
+        if group in cfg and group in run_cfg and not resumable and option != run_choices.get(
+            group, option
+        ):
+            cfg[group] = run_cfg[group]
+    for key in changed:
+        OmegaConf.update(cfg, key, before[key], merge=False)
     for name, data in saved.items():
         (hydra_dir / name).write_bytes(data)
-    details = ", ".join(f"{k}={now[k]!r} (run: {before[k]!r})" for k in changed)
-    raise ValueError(
-        f"resume={cfg.resume} with settings that differ from the run's: {details}. Resume "
-        f"with the run's own settings, or start a new run folder for these"
-    )
+    (hydra_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
 
 
 OmegaConf.register_new_resolver("resume_or", _resume_or, replace=True)

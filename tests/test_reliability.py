@@ -364,6 +364,29 @@ def test_a_resume_with_other_settings_is_refused_and_leaves_the_run_untouched(tm
     assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 1000
 
 
+def test_resume_alone_continues_the_run_with_its_own_settings(tmp_path: Path):
+    """The run's preset, group option and overrides come back without being repeated; a
+    resumable change (a longer run) lands in its config for the next resume."""
+    run, env = tmp_path / "run", {**os.environ, "WANDB_MODE": "offline"}
+    first = subprocess.run(
+        [sys.executable, "launch.py", *FAST, "train.plots=false", "dynamics=analytic",
+         "agent.model.gamma=0.9", f"hydra.run.dir={run}"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
+    )
+    assert first.returncode == 0, first.stderr[-2000:]
+    overrides = (run / ".hydra" / "overrides.yaml").read_bytes()
+    resumed = subprocess.run(
+        [sys.executable, "launch.py", "threads=1", "train.env_steps=1000", f"resume={run}"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 1000
+    config = OmegaConf.load(run / ".hydra" / "config.yaml")
+    assert config.agent.model.gamma == 0.9 and config.agent.model.horizon == 5  # smoke's
+    assert config.dynamics.name == "analytic" and config.train.env_steps == 1000
+    assert (run / ".hydra" / "overrides.yaml").read_bytes() == overrides
+
+
 def replay_rows(run: Path):
     data = reopen_replay(run / "replay", 1_000_000, 10, 4)
     return data[: len(data)].exclude("index")
