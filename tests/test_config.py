@@ -54,10 +54,17 @@ def test_every_combination_composes_and_instantiates(robot, perturbation, checkp
         build_learner(cfg, model)
 
 
-@pytest.mark.parametrize("name", ["quick", "paper", "smoke", "fig5_transfer"])
+@pytest.mark.parametrize("name", ["quick", "paper", "smoke", "fig5_transfer", "demonstrations"])
 def test_presets_compose(name):
     cfg = compose_cfg(f"experiment={name}", "transfer.source_run=x")
     schema.validate(cfg)
+
+
+def test_the_demonstrations_preset_is_quick_with_its_own_changes():
+    quick, demos = compose_cfg("experiment=quick"), compose_cfg("experiment=demonstrations")
+    assert demos.train.prefill_policy == "mixed" and demos.learner.value_lr == 8e-4
+    assert demos.agent.model.laser_input == "both" and demos.dynamics == quick.dynamics
+    assert demos.agent.model.actor == quick.agent.model.actor == "bounded_normal"
 
 
 @pytest.mark.parametrize("agent", AGENTS)
