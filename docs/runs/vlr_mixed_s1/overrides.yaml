@@ -6,4 +6,5 @@
 - learner.model_lr=2e-3
 - train.prefill_policy=mixed
 - learner.value_lr=8e-4
+- resume=/tmp/pd/runs/vlr_mixed_s1
 - train.env_steps=14000
