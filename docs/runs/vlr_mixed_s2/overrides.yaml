@@ -1,0 +1,9 @@
+- seed=2
+- threads=1
+- progress=false
+- agent.model.laser_input=both
+- agent.model.distance_overshoot=15
+- learner.model_lr=2e-3
+- train.prefill_policy=mixed
+- learner.value_lr=8e-4
+- train.env_steps=14000
