@@ -277,9 +277,7 @@ def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
 
 def _command_line_keys() -> list[str]:
     """The keys this launch's command line overrides (``+``/``++``/``~`` stripped), ``resume``
-    aside; none outside a Hydra launch."""
-    if not HydraConfig.initialized():
-        return []
+    aside."""
     keys = (o.split("=", 1)[0].lstrip("+~") for o in HydraConfig.get().overrides.task)
     return [k for k in keys if k not in ("resume", "resume_fresh")]
 
@@ -330,11 +328,9 @@ def check_resume(cfg: DictConfig) -> None:
             f"folder for these"
         )
     for group, option in choices.items():  # another option's node: take the run's whole
-        resumable = _under(group, RESUMABLE_CHANGES)
-        if group in cfg and group in run_cfg and not resumable and option != run_choices.get(
-            group, option
-        ):
-            cfg[group] = run_cfg[group]
+        if group in cfg and group in run_cfg and not _under(group, RESUMABLE_CHANGES):
+            if option != run_choices.get(group, option):
+                cfg[group] = run_cfg[group]
     for key in changed:
         OmegaConf.update(cfg, key, before[key], merge=False)
     for name, data in saved.items():

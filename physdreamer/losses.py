@@ -438,7 +438,7 @@ class ValueLoss(LossModule):
     ) -> None:
         super().__init__()
         self.value = value
-        self.__dict__["bootstrap"] = bootstrap or value  # not registered: the agent owns it
+        self.__dict__["bootstrap"] = value if bootstrap is None else bootstrap  # the agent owns it
         self.replay_scale, self.gamma, self.lmbda = replay_scale, gamma, lmbda
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:

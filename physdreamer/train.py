@@ -107,10 +107,10 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
     held = random and (cfg.train.prefill_hold > 1 or mixed)
     policy = agent.policy(explore=True)
     if held:  # the controller with every (mixed: every other) segment a held random action
+        hold = {"segment": cfg.train.prefill_hold} if cfg.train.prefill_hold > 1 else {}
         policy = scripted_policy(
             cfg.robot, random_segments=0.5 if mixed else 1.0,
-            segment=cfg.train.prefill_hold if cfg.train.prefill_hold > 1 else 25,
-            seed=cfg.seed + counters["episodes"],
+            seed=cfg.seed + counters["episodes"], **hold,
         )
     return Collector(
         env_fn,
