@@ -51,7 +51,8 @@ EVAL_CURVES = ("reward_distance", "reward_velocity")
 
 def learning_curves(metrics_csv: str | Path, path: str | Path, columns: int = 4) -> Path:
     """One panel per metric family (:func:`metric_family`): train metrics against updates,
-    the evaluation's mean reward components (q10-q90 shaded) against env steps. A file with
+    the evaluation's mean reward components (q10-q90 shaded) and the collected steps' against
+    env steps. A file with
     no train or no eval rows yet gives the panels it has (an empty one when none)."""
     series: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for row in read_metrics(metrics_csv):
@@ -62,15 +63,17 @@ def learning_curves(metrics_csv: str | Path, path: str | Path, columns: int = 4)
     for name in sorted(train, key=lambda k: (not k.startswith("train/loss"), k)):  # losses first
         panels[metric_family(name)].append(name)
     for component in EVAL_CURVES:
-        if series.get(f"eval/{component}_mean"):
-            panels[f"eval {component}"].append(f"eval/{component}_mean")
+        for name in (f"eval/{component}_mean", f"collect/{component}"):  # + the training steps'
+            if series.get(name):
+                panels[f"eval {component}"].append(name)
     rows = max(1, -(-len(panels) // columns))
     fig, axes = plt.subplots(rows, columns, figsize=(3.4 * columns, 2.6 * rows), squeeze=False)
     for ax, (title, names) in zip(axes.flat, panels.items(), strict=False):
         for name in names:
             x, y = map(np.asarray, zip(*series[name], strict=True))
             evaluation = name.startswith("eval/")
-            ax.plot(x, y, marker="o" if evaluation else None, ms=3, label=name.split("/")[-1])
+            label = name.split("/")[0] if title.startswith("eval") else name.split("/")[-1]
+            ax.plot(x, y, marker="o" if evaluation else None, ms=3, label=label)
             low, high = (series.get(name.replace("_mean", q), []) for q in ("_q10", "_q90"))
             if evaluation and len(low) == len(high) == len(x):
                 ax.fill_between(x, [v for _, v in low], [v for _, v in high], alpha=0.25)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
@@ -151,6 +152,15 @@ def discard_orphan_replay(run: Run, fresh: bool) -> None:
     shutil.rmtree(run.replay)
 
 
+def collection_metrics(batch: TensorDictBase) -> dict[str, float]:
+    """The collected steps' mean rewards (``collect/*``): how the exploring policy (or the
+    prefill) does in training, beside the evaluations."""
+    return {
+        f"collect/{key}": batch["next", key].mean().item()
+        for key in ("reward_distance", "reward_velocity")
+    }
+
+
 def training_finished(cfg: DictConfig, run_dir: str | Path) -> bool:
     """Whether ``run_dir`` holds this config's finished training: a checkpoint of the same agent,
     robot and slot at ``train.env_steps`` or more, with no update or evaluation owed (resuming
@@ -274,6 +284,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         replay.extend(batch.exclude(*RECURRENT_KEYS).reshape(-1).cpu())
         counters["env_steps"] += batch.numel()
         counters["episodes"] += int(batch["next", "done"].sum())
+        logger.log(collection_metrics(batch), counters["env_steps"], learner.num_updates)
         bar.update(batch.numel())
         if counters["env_steps"] >= prefill:
             counters["updates_owed"] += round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)

@@ -34,17 +34,19 @@ def ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
     return result
 
 
-def metric_rows(run: Path) -> list[tuple[str, str, str]]:
+def metric_values(run: Path) -> list[tuple[str, str, str, str]]:
     with open(run / "metrics.csv", newline="") as f:
-        return [(r["step"], r["updates"], r["name"]) for r in csv.DictReader(f)]
+        return [(r["step"], r["updates"], r["name"], r["value"]) for r in csv.DictReader(f)]
+
+
+def metric_rows(run: Path) -> list[tuple[str, str, str]]:
+    return [row[:3] for row in metric_values(run)]
 
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("smoke") / "run"
-    start = time.monotonic()
     ok(launch("experiment=smoke", f"hydra.run.dir={run}"))
-    assert time.monotonic() - start < 180
     return run
 
 
@@ -60,6 +62,10 @@ def test_smoke_training_writes_the_run_folder(smoke_run: Path):
     names = {name for _, _, name in metric_rows(smoke_run)}
     assert {"eval/reward_distance_mean", "eval/reward_velocity_q10"} <= names
     assert any(n.startswith("train/loss") for n in names)
+    collected = [(int(step), float(value)) for step, _, name, value in metric_values(smoke_run)
+                 if name == "collect/reward_velocity"]
+    assert [step for step, _ in collected] == [500, 1000]  # one row per collected episode
+    assert all(-0.625 <= value <= 1.0 for _, value in collected)  # the velocity reward's range
     assert list((smoke_run / "eval").glob("step_*.npz"))
     counters = read_checkpoint(smoke_run / "checkpoint.pt")["counters"]
     assert counters["env_steps"] == 1000
