@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer, TensorStorage
 
 #: flags whose ``True`` at ``("next", key)`` marks the last step of an episode
 END_KEYS: tuple[tuple[str, str], ...] = (
@@ -159,9 +159,40 @@ def _truncate_last_step(rb: TensorDictReplayBuffer) -> None:
             data[key][last] = True
 
 
-def sample_slices(rb: TensorDictReplayBuffer) -> TensorDictBase:
-    """One batch from a replay made by :func:`make_replay`, as ``[batch_size, slice_len]``."""
-    return rb.sample().reshape(-1, rb.sampler.slice_len)
+def recent_replay(
+    rb: TensorDictReplayBuffer, steps: int, slices: int
+) -> TensorDictReplayBuffer:
+    """``slices`` slices per sample from the ``steps`` most recently written rows of ``rb`` (a
+    view of its storage while those rows are contiguous, a copy where they wrap around a full
+    circular storage), cut as ``rb`` cuts them. Rebuild it after each extend of ``rb``."""
+    stored = len(rb)
+    if not 0 < steps <= stored:
+        raise ValueError(f"recent steps ({steps}) must be in [1, {stored}], the stored steps")
+    cursor = rb.write_count % rb.storage.max_size if stored == rb.storage.max_size else stored
+    data = rb.storage._storage
+    if cursor >= steps:
+        rows = data[cursor - steps : cursor]
+    else:
+        rows = data[(torch.arange(steps) + cursor - steps) % rb.storage.max_size]
+    length = rb.sampler.slice_len
+    return TensorDictReplayBuffer(
+        storage=TensorStorage(rows),
+        sampler=SliceSampler(slice_len=length, end_keys=END_KEYS, strict_length=True),
+        batch_size=slices * length,
+    )
+
+
+def sample_slices(
+    rb: TensorDictReplayBuffer, recent: TensorDictReplayBuffer | None = None
+) -> TensorDictBase:
+    """One batch from a replay made by :func:`make_replay`, as ``[batch_size, slice_len]``;
+    with ``recent`` (:func:`recent_replay`), its first slices are those of ``recent``."""
+    length = rb.sampler.slice_len
+    batch = rb.sample().reshape(-1, length)
+    if recent is None:
+        return batch
+    newest = recent.sample().reshape(-1, length)
+    return torch.cat([newest, batch[newest.shape[0] :]], 0)
 
 
 def check_finite(td: TensorDictBase, keys: list | None = None) -> None:

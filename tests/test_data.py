@@ -9,6 +9,7 @@ from tensordict import TensorDict
 from physdreamer.data import (
     check_finite,
     make_replay,
+    recent_replay,
     reopen_replay,
     sample_slices,
     save_replay,
@@ -82,6 +83,35 @@ def test_slices_respect_the_cursor_of_a_full_buffer(tmp_path):
     assert len(rb) == 300
     for _ in range(30):
         assert_slices_within_episodes(sample_slices(rb))
+
+
+def test_recent_slices_come_from_the_newest_episodes_only(tmp_path):
+    rb = make_replay(tmp_path / "replay", capacity=5000, slice_len=SLICE, batch_size=BATCH)
+    for episode in range(6):
+        rb.extend(episode_steps(episode, 200))
+    recent = recent_replay(rb, 400, slices=6)
+    seen = set()
+    for _ in range(30):
+        batch = sample_slices(rb, recent)
+        assert_slices_within_episodes(batch)
+        assert set(batch["episode"][:6, 0].tolist()) <= {4, 5}  # the newest 400 steps
+        seen.update(batch["episode"][6:, 0].tolist())
+    assert seen == set(range(6))  # the rest of the batch stays uniform over the replay
+
+
+def test_recent_slices_follow_the_cursor_of_a_full_buffer(tmp_path):
+    rb = make_replay(tmp_path / "replay", capacity=300, slice_len=SLICE, batch_size=BATCH)
+    for episode, length in enumerate([150, 150, 100]):  # the third overwrites 100 rows
+        rb.extend(episode_steps(episode, length))
+    recent = recent_replay(rb, 250, slices=BATCH)  # episode 1, then all of episode 2
+    episodes = set()
+    for _ in range(30):
+        batch = sample_slices(rb, recent)
+        assert_slices_within_episodes(batch)
+        episodes.update(batch["episode"][:, 0].tolist())
+    assert episodes == {1, 2}
+    with pytest.raises(ValueError, match="recent steps"):
+        recent_replay(rb, 301, slices=1)
 
 
 def test_make_replay_refuses_a_folder_with_a_replay(tmp_path):

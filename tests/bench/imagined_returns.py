@@ -6,7 +6,7 @@ When the actor settles on a behaviour that scores badly in the simulator, this s
 the world model is what prefers it.
 
     python tests/bench/imagined_returns.py outputs/<run> [--seed 0] [--imagine-env mean]
-        [--starts scripted] [--train-actor 300 --actor-lr 3e-4]
+        [--starts scripted|actor] [--train-actor 300 --train-on replay|recent|starts]
 
 ``--train-actor N`` first trains the actor alone for ``N`` updates on the run's replay (world
 model and value fixed, the learner's own actor step): whether the actor reaches the best
@@ -25,11 +25,12 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from physdreamer.build import build_agent, checkpoint_meta
 from physdreamer.checkpoint import load_checkpoint
 from physdreamer.config import run_folder_config
-from physdreamer.data import reopen_replay, sample_slices
+from physdreamer.data import recent_replay, reopen_replay, sample_slices
 from physdreamer.environment import scripted_policy
 from physdreamer.learner import Learner
 from physdreamer.losses import ActorLoss
 from physdreamer.train import RECURRENT_KEYS, Run, evaluation_env
+from physdreamer.world_model import TARGET_DISTANCE, distance_reward, velocity_reward
 
 CONSTANT_ACTIONS = {
     "spin left (-1, 1)": (-1.0, 1.0),
@@ -70,14 +71,27 @@ class ModeActor(ConstantActor):
         return self.actor.mode(feature)
 
 
-def scripted_slices(cfg, agent, slices: int = 8, length: int = 50):
-    """``[slices, length]`` of the scripted controller on the evaluation lake (spawned on the
-    line): states where cruising along the shore is the right behaviour."""
+def evaluation_slices(cfg, agent, policy: str, slices: int = 8, length: int = 50):
+    """``[slices, length]`` on the evaluation lake (spawned on the line) of the scripted
+    controller (states where cruising along the shore is the right behaviour) or of the
+    actor's deterministic policy (what the evaluation runs: the real rewards that its
+    imagination promises)."""
     env = evaluation_env(cfg, agent, cfg.seed + 10_000)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(slices * length, scripted_policy(cfg.robot))
+    acting = scripted_policy(cfg.robot) if policy == "scripted" else agent.policy(explore=False)
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        rollout = env.rollout(slices * length, acting)
     env.close()
     return rollout.exclude(*RECURRENT_KEYS).reshape(slices, length)
+
+
+def reward_components(model, feature: torch.Tensor, proprio: torch.Tensor | None):
+    """Imagined ``(r_distance, r_velocity)`` where the world model computes them (the
+    distance head, the analytic velocity reward), None where a head learns the sum."""
+    r_distance = (distance_reward(model.predict_distance(feature), TARGET_DISTANCE)
+                  if model.distance_head is not None else None)
+    r_velocity = (velocity_reward(proprio[..., :1], model.target_speed)
+                  if model.velocity_reward == "analytic" else None)
+    return r_distance, r_velocity
 
 
 def train_actor(agent: nn.Module, batches, updates: int, lr: float) -> None:
@@ -95,16 +109,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--starts", choices=("replay", "scripted"), default="replay",
+    parser.add_argument("--starts", choices=("replay", "scripted", "actor"), default="replay",
                         help="imagination starts: the run's replay, or the filtered latents of "
-                        "the scripted controller following the evaluation lake's shore")
+                        "the scripted controller following the evaluation lake's shore, or of "
+                        "the actor's own evaluation rollout (real rewards beside imagined)")
     parser.add_argument("--imagine-env", choices=("run", "sample", "mean"), default="run",
                         help="environment prior in imagination (run: as the run's agent)")
     parser.add_argument("--train-actor", type=int, default=0, metavar="N",
                         help="first train the actor alone for N updates on the run's replay")
-    parser.add_argument("--train-on", choices=("replay", "scripted"), default="replay",
-                        help="the actor's starts in --train-actor (scripted: the --starts "
-                        "scripted slices, a diagnostic)")
+    parser.add_argument("--train-on", choices=("replay", "recent", "starts"), default="replay",
+                        help="the actor's starts in --train-actor: the replay, its --recent "
+                        "newest steps, or the --starts slices themselves (a diagnostic)")
+    parser.add_argument("--recent", type=int, default=1000, metavar="STEPS",
+                        help="the newest replay steps that --train-on recent samples")
     parser.add_argument("--actor-lr", type=float, default=None,
                         help="its learning rate (default: the run's learner.actor_lr)")
     args = parser.parse_args()
@@ -118,10 +135,15 @@ def main() -> None:
     )
     t, model = cfg.train, agent.world_model
     replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
-    batch = sample_slices(replay) if args.starts == "replay" else scripted_slices(cfg, agent)
+    batch = (sample_slices(replay) if args.starts == "replay"
+             else evaluation_slices(cfg, agent, args.starts))
     if args.train_actor:
-        scripted = args.train_on == "scripted"
-        batches = (lambda: batch) if scripted else (lambda: sample_slices(replay))
+        newest = recent_replay(replay, args.recent, t.batch_size)
+        batches = {
+            "replay": lambda: sample_slices(replay),
+            "recent": lambda: sample_slices(replay, newest),
+            "starts": lambda: batch,
+        }[args.train_on]
         train_actor(agent, batches, args.train_actor, args.actor_lr or cfg.learner.actor_lr)
     with torch.no_grad():
         latents = model.observe(batch)
@@ -135,8 +157,11 @@ def main() -> None:
               f" (true mean {true.mean():.3f}, predicted mean {predicted.mean():.3f})")
         print(f"value head on posteriors: mean {value.mean():.2f}, min {value.min():.2f}, "
               f"max {value.max():.2f}")
-        print("| policy | imagined reward | value | λ-return | last imagined x_hat |")
-        print("|---|---|---|---|---|")
+        real = {k: batch["next", f"reward_{k}"].mean() for k in ("distance", "velocity")}
+        print(f"real r_distance {real['distance']:.3f}, r_velocity {real['velocity']:.3f}")
+        print("| policy | imagined reward | r_distance | r_velocity | value | λ-return "
+              "| last imagined x_hat |")
+        print("|---|---|---|---|---|---|---|")
         actors = {"actor (sampled)": agent.actor, "actor (mode)": ModeActor(agent.actor)}
         actors |= {name: ConstantActor(action) for name, action in CONSTANT_ACTIONS.items()}
         for name, actor in actors.items():
@@ -149,7 +174,10 @@ def main() -> None:
             _, trajectory = actor_loss(latents)
             x_hat = trajectory.get("proprio", None)
             end = "-" if x_hat is None else ", ".join(f"{v:.2f}" for v in x_hat[:, -1].mean(0))
+            parts = reward_components(model, trajectory["feature"][:, :-1],
+                                      None if x_hat is None else x_hat[:, :-1])
             print(f"| {name} | {trajectory['reward'].mean():.3f} | "
+                  + " | ".join("-" if v is None else f"{v.mean():.3f}" for v in parts) + " | "
                   f"{agent.value.predict(trajectory['state_value']).mean():.2f} | "
                   f"{trajectory['lambda_target'][:, 0].mean():.2f} | {end} |")
 
