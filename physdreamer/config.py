@@ -293,8 +293,8 @@ def _under(key: str, prefixes: Iterable[str]) -> bool:
 def check_resume(cfg: DictConfig) -> None:
     """``resume=<folder>`` continues that run with *its* settings: the run's own
     ``.hydra/config.yaml`` replaces this launch's composition (group options included), except
-    for :data:`RESUMABLE_CHANGES`, which the command line may change (``train.env_steps=...``
-    to go on for longer); keys the run did not have yet keep their defaults. A command-line
+    for :data:`RESUMABLE_CHANGES` given on the command line (``train.env_steps=...`` to go on
+    for longer); keys the run did not have yet keep their defaults. A command-line
     override that contradicts the run is refused: ValueError naming every such key with both
     values, after putting the folder's ``.hydra`` files back as they were, so the refused
     launch leaves the run untouched. An accepted resume leaves them as the run's, its
@@ -308,11 +308,12 @@ def check_resume(cfg: DictConfig) -> None:
     run_cfg = OmegaConf.create(saved["config.yaml"].decode())
     before = _leaves(OmegaConf.to_container(run_cfg))
     now = _leaves(OmegaConf.to_container(cfg, enum_to_str=True))
-    changed = sorted(
-        key for key in before.keys() & now.keys()
-        if before[key] != now[key] and not _under(key, RESUMABLE_CHANGES)
-    )
     explicit = _command_line_keys()
+    allowed = [key for key in explicit if _under(key, RESUMABLE_CHANGES)]
+    changed = sorted(  # back to the run's value: all but the resumable changes asked for
+        key for key in before.keys() & now.keys()
+        if before[key] != now[key] and not _under(key, allowed)
+    )
     run_choices = OmegaConf.create(saved.get("hydra.yaml", b"{}").decode())
     run_choices = OmegaConf.select(run_choices, "hydra.runtime.choices", default={})
     choices = HydraConfig.get().runtime.choices

@@ -378,6 +378,13 @@ def test_resume_alone_continues_the_run_with_its_own_settings(tmp_path: Path):
     )
     assert first.returncode == 0, first.stderr[-2000:]
     overrides = (run / ".hydra" / "overrides.yaml").read_bytes()
+    again = subprocess.run(  # finished: the run's 500 steps, not the default preset's 40,000
+        [sys.executable, "launch.py", f"resume={run}"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
+    )
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 500
+    assert OmegaConf.load(run / ".hydra" / "config.yaml").train.env_steps == 500
     resumed = subprocess.run(
         [sys.executable, "launch.py", "threads=1", "train.env_steps=1000", f"resume={run}"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,

@@ -1,0 +1,10 @@
+- seed=0
+- threads=1
+- progress=false
+- agent.model.laser_input=both
+- agent.model.distance_overshoot=15
+- learner.model_lr=2e-3
+- train.prefill_hold=25
+- learner.value_lr=8e-4
+- learner.actor_lr=3e-4
+- train.env_steps=24000
