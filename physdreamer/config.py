@@ -122,10 +122,6 @@ class TrainConf:
     updates_per_episode: int = 100  # train ratio: updates per 500 collected steps (paper: 100)
     batch_size: int = 16
     seq_len: int = 50
-    # recency: of each batch's slices, recent_slices come from the newest recent_episodes
-    # episodes (0: uniform over the whole replay, Dreamer's)
-    recent_slices: int = 0
-    recent_episodes: int = 2
     replay_capacity: int = 1_000_000
     eval_every_episodes: int = 5
     checkpoint_every_updates: int = 100
@@ -416,8 +412,6 @@ _BOUNDS = (
     ("train.batch_size", 1, True),
     ("train.seq_len", 1, True),
     ("train.prefill_hold", 1, True),
-    ("train.recent_slices", 0, True),
-    ("train.recent_episodes", 1, True),
     ("train.disk_reserve_mb", 0, True),
     ("train.updates_per_episode", 0, True),
     ("train.eval_every_episodes", 1, True),
@@ -470,11 +464,6 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(
             f"train.env_steps ({cfg.train.env_steps}) and pretrain.env_steps "
             f"({cfg.pretrain.env_steps}) must be whole episodes: multiples of {EPISODE_STEPS}"
-        )
-    if cfg.train.recent_slices > cfg.train.batch_size:
-        raise ValueError(
-            f"train.recent_slices must be <= train.batch_size ({cfg.train.batch_size}), "
-            f"got {cfg.train.recent_slices}"
         )
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")

@@ -182,17 +182,10 @@ def recent_replay(
     )
 
 
-def sample_slices(
-    rb: TensorDictReplayBuffer, recent: TensorDictReplayBuffer | None = None
-) -> TensorDictBase:
-    """One batch from a replay made by :func:`make_replay`, as ``[batch_size, slice_len]``;
-    with ``recent`` (:func:`recent_replay`), its first slices are those of ``recent``."""
-    length = rb.sampler.slice_len
-    batch = rb.sample().reshape(-1, length)
-    if recent is None:
-        return batch
-    newest = recent.sample().reshape(-1, length)
-    return torch.cat([newest, batch[newest.shape[0] :]], 0)
+def sample_slices(rb: TensorDictReplayBuffer) -> TensorDictBase:
+    """One batch from a replay made by :func:`make_replay` (or :func:`recent_replay`), as
+    ``[batch_size, slice_len]``."""
+    return rb.sample().reshape(-1, rb.sampler.slice_len)
 
 
 def check_finite(td: TensorDictBase, keys: list | None = None) -> None:

@@ -52,8 +52,8 @@ EVAL_CURVES = ("reward_distance", "reward_velocity")
 def learning_curves(metrics_csv: str | Path, path: str | Path, columns: int = 4) -> Path:
     """One panel per metric family (:func:`metric_family`): train metrics against updates,
     the evaluation's mean reward components (q10-q90 shaded) and the collected steps' against
-    env steps. A file with
-    no train or no eval rows yet gives the panels it has (an empty one when none)."""
+    env steps. A file with no train or no eval rows yet gives the panels it has (an empty one
+    when none)."""
     series: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for row in read_metrics(metrics_csv):
         x = row["updates"] if row["name"].startswith("train/") else row["step"]

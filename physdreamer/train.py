@@ -17,13 +17,7 @@ from torchrl.collectors import Collector
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from physdreamer.config import EPISODE_STEPS
-from physdreamer.data import (
-    make_replay,
-    recent_replay,
-    reopen_replay,
-    sample_slices,
-    save_replay,
-)
+from physdreamer.data import make_replay, reopen_replay, sample_slices, save_replay
 from physdreamer.environment import make_env, scripted_policy
 from physdreamer.evaluate import evaluate
 from physdreamer.logging import MetricsLogger
@@ -249,14 +243,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         """The updates and the evaluation that the collected steps call for (checkpointed as
         ``updates_owed``/``eval_owed``, so a resume finishes what a kill interrupted)."""
         nonlocal last_eval
-        recent = None
-        if t.recent_slices and counters["updates_owed"] > 0:
-            steps = min(len(replay), t.recent_episodes * EPISODE_STEPS)
-            recent = recent_replay(replay, steps, t.recent_slices)
         with torch_threads(cfg.threads):
             while counters["updates_owed"] > 0 and not stop.requested:
                 metrics = learner.update(
-                    sample_slices(replay, recent).to(device),
+                    sample_slices(replay).to(device),
                     dynamics_batches=lambda: sample_slices(replay).to(device),
                 )
                 counters["updates_owed"] -= 1

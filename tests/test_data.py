@@ -89,14 +89,13 @@ def test_recent_slices_come_from_the_newest_episodes_only(tmp_path):
     rb = make_replay(tmp_path / "replay", capacity=5000, slice_len=SLICE, batch_size=BATCH)
     for episode in range(6):
         rb.extend(episode_steps(episode, 200))
-    recent = recent_replay(rb, 400, slices=6)
+    recent = recent_replay(rb, 400, slices=BATCH)
     seen = set()
     for _ in range(30):
-        batch = sample_slices(rb, recent)
+        batch = sample_slices(recent)
         assert_slices_within_episodes(batch)
-        assert set(batch["episode"][:6, 0].tolist()) <= {4, 5}  # the newest 400 steps
-        seen.update(batch["episode"][6:, 0].tolist())
-    assert seen == set(range(6))  # the rest of the batch stays uniform over the replay
+        seen.update(batch["episode"][:, 0].tolist())
+    assert seen == {4, 5}  # the newest 400 steps, both sampled
 
 
 def test_recent_slices_follow_the_cursor_of_a_full_buffer(tmp_path):
@@ -106,7 +105,7 @@ def test_recent_slices_follow_the_cursor_of_a_full_buffer(tmp_path):
     recent = recent_replay(rb, 250, slices=BATCH)  # episode 1, then all of episode 2
     episodes = set()
     for _ in range(30):
-        batch = sample_slices(rb, recent)
+        batch = sample_slices(recent)
         assert_slices_within_episodes(batch)
         episodes.update(batch["episode"][:, 0].tolist())
     assert episodes == {1, 2}

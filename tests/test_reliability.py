@@ -131,9 +131,6 @@ def test_next_save_removes_a_killed_saves_temp_file(tmp_path: Path):
         ("train.prefill_hold=0", "train.prefill_hold"),
         ("train.disk_reserve_mb=-1", "train.disk_reserve_mb"),
         ("train.prefill_policy=expert", "train.prefill_policy"),
-        ("train.recent_slices=-1", "train.recent_slices"),
-        ("train.recent_slices=17", "train.recent_slices"),
-        ("train.recent_episodes=0", "train.recent_episodes"),
     ],
 )
 def test_validate_rejects_out_of_range_and_non_finite_values(override: str, key: str):

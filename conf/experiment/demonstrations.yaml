@@ -1,8 +1,8 @@
 # @package _global_
-# The CPU preset (quick) with the session-5 settings that first reached competence here, on one
-# seed of three so far (README, "Learning on this machine"). The prefill is the scripted
-# controller's demonstrations (half of its 25-step segments a held random action), so
-# this is Dreamer with demonstrations, not from scratch.
+# The CPU preset (quick) with the session-5 settings that first reached competence here (seed 0;
+# seeds 1 and 2 did not; README, "Learning on this machine", has the session-6 variants). The
+# prefill is the scripted controller's demonstrations (half of its 25-step segments a held
+# random action), so this is Dreamer with demonstrations, not from scratch.
 defaults:
   - quick
 agent:
