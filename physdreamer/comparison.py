@@ -30,8 +30,14 @@ from physdreamer.conditions import (
     evaluation_settings,
     trained_agent,
 )
-from physdreamer.config import TransferConf, group_option, run_folder_config, with_groups
-from physdreamer.pretrain import pretrain
+from physdreamer.config import (
+    TransferConf,
+    group_option,
+    run_folder_config,
+    save_config,
+    with_groups,
+)
+from physdreamer.pretrain import pretrain_once
 from physdreamer.train import Run, train, training_finished
 from physdreamer.transfer import transfer
 
@@ -40,13 +46,6 @@ NO_TRANSFER = OmegaConf.structured(TransferConf(name="none", source_run=None))
 
 def _say(message: str) -> None:
     print(f"[physdreamer] transfer_comparison: {message}", flush=True)
-
-
-def save_config(cfg: DictConfig, folder: Path) -> None:
-    """``folder/.hydra/config.yaml``, as Hydra writes a run's (what the report, ``mode=eval``
-    and ``mode=transfer`` read a run folder's config from)."""
-    (folder / ".hydra").mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, folder / ".hydra" / "config.yaml")
 
 
 def robot_like(cfg: DictConfig, name: str) -> DictConfig:
@@ -91,20 +90,6 @@ def transfer_step(cfg: DictConfig, folder: Path) -> Path:
     return folder
 
 
-def pretrain_step(cfg: DictConfig, folder: Path) -> Path:
-    """``mode=pretrain_dynamics`` of ``cfg.robot`` in ``folder``: its ``dynamics.pt``, pretrained
-    unless there already."""
-    path = folder / "dynamics.pt"
-    if path.is_file():
-        _say(f"{path}: pretrained, skipped")
-        return path
-    if folder.exists():
-        shutil.rmtree(folder)  # a killed pretraining: its replay cannot be extended
-    save_config(cfg, folder)
-    _say(f"{folder}: pretraining the {cfg.robot.name}'s dynamics")
-    return pretrain(cfg, folder)
-
-
 def direct_step(cfg: DictConfig, source: Path, folder: Path) -> Path:
     """The source run's agent, as trained (its own dynamics slot too), acting on ``cfg.robot``
     under ``cfg.perturbation``: a run folder whose config is the source run's with the target
@@ -144,10 +129,7 @@ def transfer_comparison(cfg: DictConfig, run_dir: str | Path) -> Path:
     frozen = cfg.transfer_comparison.frozen_dynamics
     if frozen:
         if frozen == "pretrain":
-            learned = group_option("dynamics", "learned")
-            frozen = pretrain_step(
-                with_groups(trained, mode="pretrain_dynamics", dynamics=learned), root / "dynamics"
-            )
+            frozen = pretrain_once(trained, root / "dynamics")
         slot = OmegaConf.merge(group_option("dynamics", "frozen"), {"checkpoint": str(frozen)})
         transfer_step(with_groups(offline, dynamics=slot), root / "transfer_frozen")
     if cfg.transfer_comparison.direct:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,8 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 EPISODE_STEPS = 500  # max_episode_steps of the registered simulator ids
+#: ``dynamics.checkpoint`` value: pretrain the frozen slot in the training run's own folder
+PRETRAIN = "pretrain"
 
 
 class Choice(str, Enum):
@@ -330,8 +332,10 @@ def check_resume(cfg: DictConfig) -> None:
         )
     for group, option in choices.items():  # another option's node: take the run's whole
         if group in cfg and group in run_cfg and not _under(group, RESUMABLE_CHANGES):
-            if option != run_choices.get(group, option):
-                cfg[group] = run_cfg[group]
+            if option != run_choices.get(group, option):  # typed like the schema's node
+                schema = OmegaConf.get_type(cfg, group)
+                typed = OmegaConf.structured(schema) if is_dataclass(schema) else {}
+                cfg[group] = OmegaConf.merge(typed, run_cfg[group])
     for key in changed:
         OmegaConf.update(cfg, key, before[key], merge=False)
     for name, data in saved.items():
@@ -373,7 +377,7 @@ def check_target_kwargs(node: DictConfig, where: str, provided: tuple[str, ...] 
 
 _MISSING_HINTS = {
     "dynamics.checkpoint": "dynamics=frozen needs dynamics.checkpoint=<path to dynamics.pt> "
-    "(written by mode=pretrain_dynamics)",
+    "(written by mode=pretrain_dynamics), or dynamics.checkpoint=pretrain to pretrain it first",
     "transfer.source_run": "transfer needs transfer.source_run=<a PhysDreamer run folder on the "
     "source robot>",
 }
@@ -451,6 +455,11 @@ def validate(cfg: DictConfig) -> None:
     ]
     if missing:
         raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
+    if pretrains_dynamics(cfg) and cfg.mode != Mode.train:
+        raise ValueError(
+            f"dynamics.checkpoint={PRETRAIN} pretrains the frozen slot inside a training run "
+            f"(mode=train), not in mode={cfg.mode}: give a dynamics.pt path"
+        )
     if cfg.mode in (Mode.transfer, Mode.transfer_comparison) and cfg.transfer.name == "none":
         raise ValueError(f"mode={cfg.mode} needs a transfer pairing, e.g. transfer=heron_to_husky")
     if cfg.mode == Mode.transfer_comparison:
@@ -517,12 +526,38 @@ def _check_report(report: DictConfig) -> None:
         )
 
 
+def save_config(cfg: DictConfig, folder: Path) -> None:
+    """``folder/.hydra/config.yaml``, as Hydra writes a run's (what the report, ``mode=eval``
+    and ``mode=transfer`` read a run folder's config from)."""
+    (folder / ".hydra").mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, folder / ".hydra" / "config.yaml")
+
+
+def pretrains_dynamics(cfg: DictConfig) -> bool:
+    """``dynamics=frozen dynamics.checkpoint=pretrain``: the training run pretrains its frozen
+    slot first, into :func:`pretrained_checkpoint` of its folder."""
+    return (
+        bool(OmegaConf.select(cfg, "agent.uses_dynamics", default=False))
+        and OmegaConf.select(cfg, "dynamics.name", default=None) == "frozen"
+        and OmegaConf.select(cfg, "dynamics.checkpoint", default=None) == PRETRAIN
+    )
+
+
+def pretrained_checkpoint(run_dir: str | Path) -> Path:
+    """Where a run with :func:`pretrains_dynamics` keeps its slot: ``run_dir/dynamics/``."""
+    return Path(run_dir) / "dynamics" / "dynamics.pt"
+
+
 def run_folder_config(run_dir: str | Path) -> DictConfig:
-    """The resolved config a run folder was started with (``.hydra/config.yaml``)."""
+    """The resolved config a run folder was started with (``.hydra/config.yaml``); a frozen
+    slot the run pretrained itself names its file in the folder."""
     path = Path(run_dir) / ".hydra" / "config.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir} is not a physdreamer run folder: {path} does not exist")
-    return OmegaConf.load(path)
+    cfg = OmegaConf.load(path)
+    if pretrains_dynamics(cfg):
+        cfg.dynamics.checkpoint = str(pretrained_checkpoint(run_dir))
+    return cfg
 
 
 def with_groups(cfg: DictConfig, **groups: DictConfig) -> DictConfig:

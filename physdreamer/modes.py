@@ -9,7 +9,7 @@ from omegaconf import DictConfig
 from physdreamer.comparison import transfer_comparison
 from physdreamer.conditions import evaluate_condition, evaluate_conditions, trained_agent
 from physdreamer.config import run_folder_config
-from physdreamer.pretrain import pretrain
+from physdreamer.pretrain import pretrain, with_pretrained_dynamics
 from physdreamer.report import ReportError, write_report
 from physdreamer.train import Run, train, training_finished
 from physdreamer.transfer import transfer
@@ -29,7 +29,9 @@ def train_and_evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]
     """``mode=train``: :func:`physdreamer.train.train` in ``run_dir`` (continuing its
     checkpoint; a finished training is recognised from the checkpoint and skipped), then the
     trained agent under each of ``eval.conditions`` (:func:`evaluate_conditions`). Returns the
-    last training evaluation (empty when skipped)."""
+    last training evaluation (empty when skipped). A frozen slot with
+    ``dynamics.checkpoint=pretrain`` is pretrained first (:func:`with_pretrained_dynamics`)."""
+    cfg = with_pretrained_dynamics(cfg, run_dir)
     if training_finished(cfg, run_dir):
         print(f"[physdreamer] {run_dir}: training finished ({cfg.train.env_steps} env steps)")
         last = {}

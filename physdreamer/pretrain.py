@@ -1,17 +1,28 @@
 """``mode=pretrain_dynamics``: collect a robot's data with any policy (scripted or random) and
-learn its dynamics RSSM alone; writes ``dynamics.pt`` for ``dynamics=frozen``."""
+learn its dynamics RSSM alone; writes ``dynamics.pt`` for ``dynamics=frozen``. With
+``dynamics=frozen dynamics.checkpoint=pretrain`` a training run does this first, in its own
+``dynamics/`` folder (:func:`with_pretrained_dynamics`)."""
 
 from __future__ import annotations
 
+import shutil
+import time
 from functools import partial
 from pathlib import Path
 
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 
 from physdreamer.agent import predict_open_loop
+from physdreamer.config import (
+    group_option,
+    pretrained_checkpoint,
+    pretrains_dynamics,
+    save_config,
+    with_groups,
+)
 from physdreamer.data import make_replay, sample_slices, save_replay
 from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
 from physdreamer.environment import make_env, scripted_policy
@@ -64,7 +75,7 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
             "mode=pretrain_dynamics trains a learned dynamics model, "
             f"not dynamics={cfg.dynamics.name}"
         )
-    run_dir = Path(run_dir)
+    run_dir, started = Path(run_dir), time.monotonic()
     seed_everything(cfg.seed)
     p = cfg.pretrain
     replay = collect(cfg, run_dir / "replay", p.env_steps, p.batch_size, p.seq_len)
@@ -79,8 +90,10 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
         kl=dynamics_kl(cfg.agent.model),
     )
     logger = MetricsLogger(run_dir, cfg)
+    wall = {"time/wall_s": int(time.monotonic() - started)}  # what a frozen slot's run adds
     for i, metrics in enumerate(history, start=1):
-        logger.log({f"train/{k}": v for k, v in metrics.items()}, p.env_steps, i)
+        row = {f"train/{k}": v for k, v in metrics.items()}
+        logger.log(row | wall if i == len(history) else row, p.env_steps, i)
     logger.close()
     path = run_dir / "dynamics.pt"
     save_dynamics(dynamics, path, robot=cfg.robot.name)
@@ -99,3 +112,30 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
     )
     print(f"[physdreamer] wrote {path} (open-loop x error {error:.3f}, {p.updates} updates)")
     return path
+
+
+def pretrain_once(cfg: DictConfig, folder: Path) -> Path:
+    """``folder/dynamics.pt`` of ``cfg.robot``: ``mode=pretrain_dynamics`` with the learned slot
+    in ``folder``, skipped when the file is there (a killed pretraining starts again)."""
+    path = folder / "dynamics.pt"
+    if path.is_file():
+        print(f"[physdreamer] {path}: pretrained, skipped", flush=True)
+        return path
+    if folder.exists():
+        shutil.rmtree(folder)  # a killed pretraining: its replay cannot be extended
+    learned = with_groups(
+        cfg, mode="pretrain_dynamics", dynamics=group_option("dynamics", "learned")
+    )
+    save_config(learned, folder)
+    print(f"[physdreamer] {folder}: pretraining the {cfg.robot.name}'s dynamics", flush=True)
+    return pretrain(learned, folder)
+
+
+def with_pretrained_dynamics(cfg: DictConfig, run_dir: str | Path) -> DictConfig:
+    """``cfg`` with its frozen slot pretrained first (:func:`pretrain_once`) in the run's folder
+    when :func:`pretrains_dynamics` (the paper's protocol as one command); any other ``cfg`` as
+    it is. The run folder's config keeps ``pretrain``: :func:`run_folder_config` resolves it."""
+    if not pretrains_dynamics(cfg):
+        return cfg
+    path = pretrain_once(cfg, pretrained_checkpoint(run_dir).parent)
+    return with_groups(cfg, dynamics=OmegaConf.merge(cfg.dynamics, {"checkpoint": str(path)}))

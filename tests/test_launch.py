@@ -180,12 +180,36 @@ def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path: Path):
         (["dynamics=frozen"], "dynamics=frozen needs dynamics.checkpoint"),
         (["mode=transfer", "transfer=heron_to_husky"], "transfer.source_run"),
         (["dynamics=frozen", "dynamics.checkpoint=/nonexistent/dynamics.pt"], "/nonexistent"),
+        (
+            ["mode=transfer", "transfer=heron_to_husky", "transfer.source_run=x",
+             "dynamics=frozen", "dynamics.checkpoint=pretrain"],
+            "pretrains the frozen slot inside a training run",
+        ),
     ],
 )
 def test_bad_config_exits_non_zero_naming_the_problem(tmp_path, args, message):
     result = launch(*args, f"hydra.run.dir={tmp_path}/run")
     assert result.returncode != 0
     assert message in result.stdout + result.stderr
+
+
+def test_frozen_slot_pretrained_in_the_training_run(tmp_path: Path):
+    """``dynamics.checkpoint=pretrain``: the run pretrains its slot in ``dynamics/`` first and
+    logs the pretraining's wall time; ``resume=`` alone (of a run on another slot than the
+    default's) takes the run's slot and does not pretrain again; ``mode=eval`` rebuilds it."""
+    run = tmp_path / "run"
+    args = ("experiment=smoke", "dynamics=frozen", "dynamics.checkpoint=pretrain")
+    first = ok(launch(*args, "train.env_steps=500", f"hydra.run.dir={run}"))
+    dyn = run / "dynamics" / "dynamics.pt"
+    assert dyn.is_file() and "pretraining the heron's dynamics" in first.stdout
+    walls = [v for _, _, name, v in metric_values(run / "dynamics") if name == "time/wall_s"]
+    assert len(walls) == 1 and float(walls[0]) >= 0
+    stamp = dyn.stat().st_mtime_ns
+    again = ok(launch(f"resume={run}", "train.env_steps=1000"))
+    assert "pretrained, skipped" in again.stdout and dyn.stat().st_mtime_ns == stamp
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 1000
+    ok(launch("mode=eval", f"run_dir={run}", "experiment=smoke", f"hydra.run.dir={tmp_path}/e"))
+    assert (run / "eval" / "eval_nominal.json").is_file()
 
 
 def test_pretrain_frozen_transfer_chain(tmp_path: Path, smoke_run: Path):

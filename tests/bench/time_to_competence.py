@@ -7,10 +7,11 @@ curve PNG with every run (``--plot``).
 
 Competence: the first evaluation with r_distance >= 2.0 and r_velocity >= 0.8 (evaluation lake,
 spawn on the line, 50-step warm-up), counted only if every later evaluation keeps r_velocity >= 0.7
-and r_distance >= 1.5. Wall time is the run's ``time/wall_s`` (training, resumes included).
+and r_distance >= 1.5. Wall time is the run's ``time/wall_s`` (training, resumes included), plus
+its pretraining's for a frozen slot pretrained in the run (``dynamics.checkpoint=pretrain``).
 
     python tests/bench/time_to_competence.py --out /tmp/ttc --seeds 0 1 2 \\
-        --variant default= --variant frozen=dynamics=frozen_pretrained
+        --variant default= --variant frozen="dynamics=frozen dynamics.checkpoint=pretrain"
     python tests/bench/time_to_competence.py --read /tmp/ttc/*/ --plot curves.png
 """
 
@@ -33,9 +34,19 @@ R_DIST, R_VEL = "eval/reward_distance_mean", "eval/reward_velocity_mean"
 BAR = dict(r_distance=2.0, r_velocity=0.8, keep_distance=1.5, keep_velocity=0.7)
 
 
+def pretrain_wall_s(run: Path) -> float:
+    """Seconds the run's own pretraining took (``run/dynamics/``; 0 without one)."""
+    path = run / "dynamics" / "metrics.csv"
+    walls = [float(r["value"]) for r in read_metrics(path) if r["name"] == "time/wall_s"] \
+        if path.exists() else []
+    return walls[-1] if walls else 0.0
+
+
 def evaluations(run: Path) -> list[dict[str, float]]:
-    """Each evaluation of a run: env steps, updates, wall seconds, r_distance, r_velocity."""
+    """Each evaluation of a run: env steps, updates, wall seconds (its pretraining's included),
+    r_distance, r_velocity."""
     rows: dict[tuple[int, int], dict[str, float]] = defaultdict(dict)
+    before = pretrain_wall_s(run)
     for row in read_metrics(run / "metrics.csv"):
         if row["name"] in (R_DIST, R_VEL, "time/wall_s"):
             rows[int(row["step"]), int(row["updates"])][row["name"]] = float(row["value"])
@@ -48,7 +59,7 @@ def evaluations(run: Path) -> list[dict[str, float]]:
             if wall is None:  # a run from before time/wall_s: its evaluation file's age
                 known = saved.exists() and config.exists()
                 wall = saved.stat().st_mtime - config.stat().st_mtime if known else float("nan")
-            out.append(dict(step=step, updates=updates, wall_s=wall,
+            out.append(dict(step=step, updates=updates, wall_s=before + wall,
                             r_distance=values[R_DIST], r_velocity=values[R_VEL]))
     return out
 
