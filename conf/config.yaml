@@ -8,7 +8,7 @@ defaults:
   - transfer: none
   - logger: csv
   - _self_
-  - experiment: quick
+  - experiment: demonstrations
 
 hydra:
   job:

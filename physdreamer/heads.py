@@ -7,6 +7,8 @@ target)`` (``[*B]``, ``target [*B, 1]``). The actor and the value loss share one
 * ``twohot``: DreamerV3's categorical over ``symexp(linspace(-20, 20, bins))`` with a two-hot
   target; zero-initialised output, so it predicts 0 at first and its gradient does not scale
   with the target's magnitude.
+* ``twohot_linear``: the same over ``linspace(0, 30, bins)``, for a target in metres such as the
+  distance to the shore: 0.12 m between bins, where the symexp bins are 1.7 m apart at 10 m.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from torch import nn
 
 from physdreamer.models import mlp
 
-HEADS = ("mse", "symlog", "twohot")
+HEADS = ("mse", "symlog", "twohot", "twohot_linear")
 
 
 def symlog(x: torch.Tensor) -> torch.Tensor:
@@ -64,7 +66,11 @@ class TwoHotHead(MSEHead):
         super().__init__(in_dim, layers, units, out_dim=bins)
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
-        self.register_buffer("bins", symexp(torch.linspace(-20.0, 20.0, bins)))
+        self.register_buffer("bins", self.bin_values(bins))
+
+    @staticmethod
+    def bin_values(bins: int) -> torch.Tensor:
+        return symexp(torch.linspace(-20.0, 20.0, bins))
 
     def predict(self, raw: torch.Tensor) -> torch.Tensor:
         """The expected bin value; mirrored bins are added pairwise first, so that equal
@@ -89,9 +95,22 @@ class TwoHotHead(MSEHead):
         return -(picked * weights).sum(-1)
 
 
+class LinearTwoHotHead(TwoHotHead):
+    """:class:`TwoHotHead` over evenly spaced bins on [0, 30] (targets outside are clamped)."""
+
+    @staticmethod
+    def bin_values(bins: int) -> torch.Tensor:
+        return torch.linspace(0.0, 30.0, bins)
+
+
 def make_head(kind: str, in_dim: int, layers: int, units: int) -> MSEHead:
     """The head ``kind`` (one of :data:`HEADS`)."""
-    classes = {"mse": MSEHead, "symlog": SymlogHead, "twohot": TwoHotHead}
+    classes = {
+        "mse": MSEHead,
+        "symlog": SymlogHead,
+        "twohot": TwoHotHead,
+        "twohot_linear": LinearTwoHotHead,
+    }
     if kind not in classes:
         raise ValueError(f"head must be one of {list(HEADS)}, got {kind!r}")
     return classes[kind](in_dim, layers, units)

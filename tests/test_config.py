@@ -60,9 +60,12 @@ def test_presets_compose(name):
     schema.validate(cfg)
 
 
-def test_the_demonstrations_preset_is_quick_with_its_own_changes():
+def test_the_default_is_the_demonstrations_preset_quick_with_its_own_changes():
     quick, demos = compose_cfg("experiment=quick"), compose_cfg("experiment=demonstrations")
-    assert demos.train.prefill_policy == "mixed" and demos.learner.value_lr == 8e-4
+    assert compose_cfg() == demos  # what `make run` trains
+    assert demos.train.prefill_policy == "mixed" and demos.train.prefill_episodes == 20
+    assert demos.learner.value_lr == 8e-4 and demos.learner.actor_lr == 3e-4
+    assert quick.train.prefill_policy == "random"  # quick: from scratch
     assert demos.agent.model.laser_input == "both" and demos.dynamics == quick.dynamics
     assert demos.agent.model.actor == quick.agent.model.actor == "bounded_normal"
 

@@ -121,7 +121,7 @@ def test_fig4_trains_on_nominal_and_evaluates_every_condition(fig4):
         run = folder / f"physdreamer_s{seed}"
         config = OmegaConf.load(run / ".hydra" / "config.yaml")
         assert config.perturbation.name == "nominal" and config.dynamics.name == "analytic"
-        assert config.agent.model.actor == "bounded_normal"  # the CPU preset's agent (quick)
+        assert config.agent.model.actor == "bounded_normal"  # the default preset's agent
         assert config.agent.model.env_deter == 16  # at smoke size
         final = counters(run)
         assert (final["env_steps"], final["episodes"]) == (1000, 2)

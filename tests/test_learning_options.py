@@ -59,6 +59,30 @@ def test_each_head_fits_a_wide_range_of_targets(kind):
         make_head("gaussian", 1, 1, 4)
 
 
+def test_linear_twohot_resolves_distances_near_the_line_finer_than_symexp_bins():
+    """At the 10 m target the symexp bins are 1.7 m apart, the linear ones 0.12 m: with the same
+    fit budget the linear head's error on distances of 8-12 m is several times smaller (0.02 m
+    against 0.11 m)."""
+    for kind, spacing in (("twohot", 1.73), ("twohot_linear", 0.118)):
+        bins = make_head(kind, 1, 1, 4).bins
+        above = int(torch.bucketize(torch.tensor(10.0), bins))
+        assert abs(float(bins[above] - bins[above - 1]) - spacing) < 0.05 * spacing
+    x = torch.linspace(-1, 1, 256).unsqueeze(-1)
+    target = 10.0 + 2.0 * torch.sin(3.0 * x)  # distances within 2 m of the line
+    errors = {}
+    for kind in ("twohot", "twohot_linear"):
+        torch.manual_seed(0)
+        head = make_head(kind, 1, 2, 64)
+        optimizer = torch.optim.Adam(head.parameters(), lr=3e-3)
+        for _ in range(300):
+            loss = head.nll(head(x), target).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        errors[kind] = (head.predict(head(x)) - target).abs().mean().item()
+    assert errors["twohot_linear"] < 0.1 and errors["twohot_linear"] < errors["twohot"] / 3, errors
+
+
 def test_bounded_normal_actor_starts_centred_and_keeps_gradients_at_the_bounds():
     torch.manual_seed(0)
     actor = BoundedNormalActor(8, 2, layers=2, units=32)

@@ -1,8 +1,11 @@
 # @package _global_
-# The CPU preset (quick) with the session-5 settings that first reached competence here (seed 0;
-# seeds 1 and 2 did not; README, "Learning on this machine", has the session-6 variants). The
-# prefill is the scripted controller's demonstrations (half of its 25-step segments a held
-# random action), so this is Dreamer with demonstrations, not from scratch.
+# What bare `python launch.py` (`make run`) runs: the CPU preset (quick) with the scripted
+# controller's demonstrations in its prefill (twenty 500-step episodes, half of each one's 25-step
+# segments a held random action), so this is PhysDreamer with demonstrations, not from scratch
+# (experiment=quick is that, and does not reach competence yet). Its critic and actor learn 10x
+# and 3.75x faster than Dreamer v1's, and the model at 2e-3. On the 2-core development machine
+# seeds 0, 1 and 2 each reached competence within 60 min and held it (README, "Learning on this
+# machine").
 defaults:
   - quick
 agent:
@@ -12,6 +15,8 @@ agent:
 learner:
   model_lr: 2.0e-3
   value_lr: 8.0e-4
+  actor_lr: 3.0e-4
 train:
   prefill_policy: mixed
-  env_steps: 20000
+  prefill_episodes: 20
+  env_steps: 30000

@@ -1,8 +1,9 @@
 # @package _global_
 # Paper Fig. 4 with the paper's protocol: every agent trained once, on nominal conditions, then
 # its trained policy evaluated under nominal, damping x2, a 0.4 m/s current and both
-# (eval.conditions). {physdreamer on the analytic slot, dreamer} x seeds {0, 1, 2}, with the CPU
-# preset's agents and training sizes (experiment/quick.yaml), as one multirun in a fixed folder:
+# (eval.conditions). {physdreamer on the analytic slot, dreamer} x seeds {0, 1, 2}, with the
+# default preset's agents and training (experiment/demonstrations.yaml: the CPU sizes, and
+# demonstrations in the prefill), as one multirun in a fixed folder:
 #   python launch.py experiment=fig4_robustness [hydra/launcher=workstation|slurm]
 # Rerunning the same command continues the figure: a finished training or evaluation is
 # skipped, a killed one continues from its checkpoint (one killed before its first checkpoint
@@ -12,7 +13,7 @@
 # More conditions: eval.conditions=[nominal,damping_x2,sensor_noise,{name:current,current_speed:0.8}].
 # A further swept key must also go into hydra.sweep.subdir, or its members share a folder.
 defaults:
-  - quick
+  - demonstrations
   - override /perturbation: nominal
   - override /dynamics: analytic   # the fixed slot (the paper: frozen pretrained; dynamics=frozen)
   - _self_

@@ -4,7 +4,8 @@
 # offline transfer of the Heron's environment model and replay with the Husky's analytic
 # dynamics (transfer_analytic/) and with its pretrained frozen dynamics (dynamics/,
 # transfer_frozen/), both with as many updates as the online run made, and the Heron agent
-# applied unchanged to the Husky (direct/). The CPU preset's agent and sizes (experiment/quick).
+# applied unchanged to the Husky (direct/). The default preset's agent and training
+# (experiment/demonstrations: the CPU sizes, the robot's scripted demonstrations in the prefill).
 #   python launch.py experiment=fig5_transfer [hydra/launcher=workstation|slurm]
 # Rerunning the same command continues: finished steps are skipped, a killed training continues
 # from its checkpoint. Once every seed is done the report of the folder is written (results.md,
@@ -12,7 +13,7 @@
 # Reuse runs with transfer.source_run=... / transfer.online_run=... (one seed, then);
 # transfer_comparison.frozen_dynamics=<dynamics.pt> or null; transfer_comparison.direct=false.
 defaults:
-  - quick
+  - demonstrations
   - override /robot: husky           # the target robot; transfer.source_robot is the source
   - override /transfer: heron_to_husky
   - override /dynamics: analytic     # the target's slot of the first offline transfer

@@ -1,9 +1,10 @@
 # @package _global_
-# What bare `python launch.py` (`make run`) runs: PhysDreamer on the Heron, sized for a 2-core
-# CPU (0.4 s per update on one thread): networks of 128 units, 256 imagination starts per
-# update, and the DreamerV2/V3 remedies for the v1 learner's collapse (each one an agent option;
-# conf/agent/*.yaml lists the v1 values, experiment=paper keeps them all). It does not reach
-# competence yet (README, "Learning on this machine"):
+# PhysDreamer on the Heron from scratch, sized for a 2-core CPU (0.4 s per update on one
+# thread): networks of 128 units, 256 imagination starts per update, and the DreamerV2/V3
+# remedies for the v1 learner's collapse (each one an agent option; conf/agent/*.yaml lists the
+# v1 values, experiment=paper keeps them all). It does not reach competence yet (README,
+# "Learning on this machine"); experiment=demonstrations (the default, `make run`) is this with
+# demonstrations in the prefill, and does. The remedies:
 #   bounded-normal actor + entropy 3e-4 + percentile return scale, two-hot reward and value heads,
 #   slow (EMA) value target, free bits per step with KL balancing, a distance-sensitive laser
 #   target, and a structured reward: r_velocity computed from the imagined velocity, r_distance

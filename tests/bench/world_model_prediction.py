@@ -7,7 +7,8 @@ environment prior driven by the true velocities (what imagination with an exact 
 engine sees; prior samples or means, as the variant's ``imagine_env``), 1..H steps after
 ``observed`` filtered steps, against the trivial prediction "the last observed r_distance"
 and against the filter's own (posterior) error; with a distance
-head, the same three for the distance itself (m).
+head, the same three for the distance itself (m), and the prior's and posterior's distance error
+near the line (true distance within 2 m of the target: where a competent policy must hold it).
 
     python tests/bench/world_model_prediction.py --replay outputs/<run>/replay --updates 600 \\
         --variant preset= --variant laser_std_1=laser_std=1.0
@@ -59,7 +60,7 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         state, belief = env["state"][:, observed], env["belief"][:, observed]
         distance = batch.get(("next", "distance")).reshape(*batch.batch_size)
         prior_errors, constant_errors, post_errors = [], [], []
-        d_prior, d_post, d_constant = [], [], []
+        d_prior, d_post, d_constant, near, d_prior_near, d_post_near = [], [], [], [], [], []
         last, last_d = target[:, observed - 1], distance[:, observed - 1]
         for k in range(observed + 1, observed + horizon + 1):
             mean, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
@@ -74,10 +75,22 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
             constant_errors.append((last - truth).abs().mean())
             if model.distance_head is not None:
                 d_true = distance[:, k - 1]
-                d_prior.append((model.predict_distance(feature).squeeze(-1) - d_true).abs().mean())
-                d_post.append((model.predict_distance(posterior).squeeze(-1) - d_true).abs().mean())
+                prior_d = (model.predict_distance(feature).squeeze(-1) - d_true).abs()
+                post_d = (model.predict_distance(posterior).squeeze(-1) - d_true).abs()
+                d_prior.append(prior_d.mean())
+                d_post.append(post_d.mean())
                 d_constant.append((last_d - d_true).abs().mean())
+                near.append((d_true - TARGET_DISTANCE).abs() < 2.0)
+                d_prior_near.append(prior_d)
+                d_post_near.append(post_d)
         kl = gaussian_kl(env["post_mean"], env["post_std"], env["prior_mean"], env["prior_std"])
+    mask = torch.stack(near) if near else None
+
+    def near_line(errors: list[torch.Tensor]) -> float:
+        if mask is None or not mask.any():
+            return float("nan")
+        return torch.stack(errors)[mask].mean().item()
+
     return dict(
         kl_env=kl.mean().item(),
         prior=torch.stack(prior_errors).mean().item(),
@@ -87,6 +100,8 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         d_prior=torch.stack(d_prior).mean().item() if d_prior else float("nan"),
         d_constant=torch.stack(d_constant).mean().item() if d_constant else float("nan"),
         d_posterior=torch.stack(d_post).mean().item() if d_post else float("nan"),
+        d_prior_near=near_line(d_prior_near),
+        d_posterior_near=near_line(d_post_near),
     )
 
 
@@ -110,8 +125,9 @@ def main() -> None:
     torch.manual_seed(123)
     held_out = [sample_slices(replay) for _ in range(4)]
     print("| variant | updates | s/update | kl_env | r_dist error: prior (mean over H) | at H "
-          "| constant | posterior | d error (m): prior | constant | posterior |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| constant | posterior | d error (m): prior | constant | posterior "
+          "| near the line: prior | posterior |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     if args.run:
         cfg = run_folder_config(args.run)
         agent = build_agent(cfg)
@@ -141,7 +157,8 @@ def report(name: str, updates: int, seconds: float, errors: list[dict[str, float
     print(f"| {name} | {updates} | {seconds:.3f} | {mean['kl_env']:.2f} | "
           f"{mean['prior']:.3f} | {mean['prior_last']:.3f} | {mean['constant']:.3f} | "
           f"{mean['posterior']:.3f} | {mean['d_prior']:.3f} | {mean['d_constant']:.3f} | "
-          f"{mean['d_posterior']:.3f} |", flush=True)
+          f"{mean['d_posterior']:.3f} | {mean['d_prior_near']:.3f} | "
+          f"{mean['d_posterior_near']:.3f} |", flush=True)
 
 
 if __name__ == "__main__":
