@@ -4,8 +4,8 @@
 # segments a held random action), so this is PhysDreamer with demonstrations, not from scratch
 # (experiment=quick is that, and does not reach competence yet). Its critic and actor learn 10x
 # and 3.75x faster than Dreamer v1's, and the model at 2e-3. On the 2-core development machine
-# seeds 0, 1 and 2 each reached competence within 60 min and held it (README, "Learning on this
-# machine").
+# seeds 0 and 1 reached competence within 60 min and held it to 30,000 steps; seed 2 met the bar
+# four times but fell to 1.41 (0.9 m off the line) at the end (README, "Learning on this machine").
 defaults:
   - quick
 agent:
