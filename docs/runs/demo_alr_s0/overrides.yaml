@@ -1,0 +1,7 @@
+- experiment=demonstrations
+- seed=0
+- threads=1
+- progress=false
+- train.prefill_episodes=20
+- train.env_steps=26000
+- learner.actor_lr=3e-4
