@@ -28,7 +28,7 @@ model:
   laser_target: inverse
   laser_std: 1.0
   distance_reward: learned
-  distance_head: null           # mse | symlog | twohot (null: as reward_head)
+  distance_head: null           # mse | symlog | twohot | twohot_linear (null: as reward_head)
   distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
   horizon: 15
   gamma: 0.97

@@ -29,7 +29,7 @@ model:
   laser_target: inverse         # inverse (1/r - 0.5, v1) | range (r / r_max)
   laser_std: 1.0
   distance_reward: learned      # learned | head (a head learns the distance, r_distance computed)
-  distance_head: null           # mse | symlog | twohot (null: as reward_head)
+  distance_head: null           # mse | symlog | twohot | twohot_linear (null: as reward_head)
   distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
   reward_input: env_and_dyn     # or env_and_x: transfer then needs no reward retraining
   x_hat_timing: previous        # previous (paper Eq. 3) | current

@@ -1,6 +1,7 @@
 # A dynamics RSSM pretrained by mode=pretrain_dynamics, kept fixed (the paper's setting).
 name: frozen
-checkpoint: ???    # dynamics.checkpoint=outputs/.../dynamics.pt
+checkpoint: ???    # dynamics.checkpoint=outputs/.../dynamics.pt, or =pretrain: the training run
+                   # pretrains it first into its own dynamics/ folder (pretrain.* settings)
 train_every: 0
 train_steps: 0
 lr: 0.0
