@@ -105,6 +105,11 @@ class _Agent(nn.Module):
                 f"replay_value_scale >= 0; got {slow_value_rate}, {entropy_scale}, "
                 f"{explore_noise}, {replay_value_scale}"
             )
+        if "twohot_linear" in (reward_head, value_head):
+            raise ValueError(
+                "twohot_linear covers [0, 30] (a distance in metres): a distance_head option, "
+                f"not a reward or value head (reward_head={reward_head}, value_head={value_head})"
+            )
         encoder = LaserEncoder(
             n_beams,
             cnn_depth,

@@ -81,6 +81,8 @@ def test_linear_twohot_resolves_distances_near_the_line_finer_than_symexp_bins()
             optimizer.step()
         errors[kind] = (head.predict(head(x)) - target).abs().mean().item()
     assert errors["twohot_linear"] < 0.1 and errors["twohot_linear"] < errors["twohot"] / 3, errors
+    with pytest.raises(ValueError, match="distance_head option"):  # rewards go below 0
+        make_agent("dreamer", reward_head="twohot_linear")
 
 
 def test_bounded_normal_actor_starts_centred_and_keeps_gradients_at_the_bounds():
