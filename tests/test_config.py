@@ -65,6 +65,7 @@ def test_the_default_is_the_demonstrations_preset_quick_with_its_own_changes():
     assert compose_cfg() == demos  # what `make run` trains
     assert demos.train.prefill_policy == "mixed" and demos.train.prefill_episodes == 20
     assert demos.learner.value_lr == 8e-4 and demos.learner.actor_lr == 3e-4
+    assert demos.agent.model.distance_head == "twohot_linear"
     assert quick.train.prefill_policy == "random"  # quick: from scratch
     assert demos.agent.model.laser_input == "both" and demos.dynamics == quick.dynamics
     assert demos.agent.model.actor == quick.agent.model.actor == "bounded_normal"

@@ -3,15 +3,15 @@
 # controller's demonstrations in its prefill (twenty 500-step episodes, half of each one's 25-step
 # segments a held random action), so this is PhysDreamer with demonstrations, not from scratch
 # (experiment=quick is that, and does not reach competence yet). Its critic and actor learn 10x
-# and 3.75x faster than Dreamer v1's, and the model at 2e-3. On the 2-core development machine
-# seeds 0 and 1 reached competence within 60 min and held it to 30,000 steps; seed 2 met the bar
-# four times but fell to 1.41 (0.9 m off the line) at the end (README, "Learning on this machine").
+# and 3.75x faster than Dreamer v1's, and the model at 2e-3; the distance head's bins are linear.
+# Measured on the 2-core development machine: README, "Learning on this machine".
 defaults:
   - quick
 agent:
   model:
     laser_input: both
     distance_overshoot: 15
+    distance_head: twohot_linear  # 0.12 m bins: the symexp ones are 1.7 m apart at the 10 m line
 learner:
   model_lr: 2.0e-3
   value_lr: 8.0e-4
