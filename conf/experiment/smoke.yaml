@@ -20,7 +20,7 @@ train:
   prefill_episodes: 1
   updates_per_episode: 4
   batch_size: 4
-  seq_len: 10
+  seq_len: 20          # > the default preset's distance_overshoot (15) + 1, for [fig4_robustness,smoke]
   eval_every_episodes: 1
   checkpoint_every_updates: 2
 eval:
