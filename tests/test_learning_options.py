@@ -40,19 +40,24 @@ def test_symlog_inverts_and_twohot_encodes_a_target_exactly():
     assert head.predict(head(torch.randn(5, 4))).abs().max() < 1e-5
 
 
-@pytest.mark.parametrize("kind", ["mse", "symlog", "twohot"])
-def test_each_head_fits_a_wide_range_of_targets(kind):
+def fitted_error(kind: str, x: torch.Tensor, target: torch.Tensor, steps: int, lr: float) -> float:
+    """Mean |error| of a head ``kind`` fitted by Adam to ``target`` of ``x`` for ``steps``."""
     torch.manual_seed(0)
     head = make_head(kind, 1, 2, 64)
-    x = torch.linspace(-1, 1, 64).unsqueeze(-1)
-    target = torch.where(x > 0, 3.0 * x, -20.0 * x.square())  # the reward's range: -20 .. 3
-    optimizer = torch.optim.Adam(head.parameters(), lr=1e-2)
-    for _ in range(500):
+    optimizer = torch.optim.Adam(head.parameters(), lr=lr)
+    for _ in range(steps):
         loss = head.nll(head(x), target).mean()
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    error = (head.predict(head(x)) - target).abs().mean().item()
+    return (head.predict(head(x)) - target).abs().mean().item()
+
+
+@pytest.mark.parametrize("kind", ["mse", "symlog", "twohot"])
+def test_each_head_fits_a_wide_range_of_targets(kind):
+    x = torch.linspace(-1, 1, 64).unsqueeze(-1)
+    target = torch.where(x > 0, 3.0 * x, -20.0 * x.square())  # the reward's range: -20 .. 3
+    error = fitted_error(kind, x, target, steps=500, lr=1e-2)
     assert error < 0.5, error
     assert isinstance(make_head("symlog", 1, 1, 4), SymlogHead)
     with pytest.raises(ValueError, match="head must be one of"):
@@ -69,17 +74,7 @@ def test_linear_twohot_resolves_distances_near_the_line_finer_than_symexp_bins()
         assert abs(float(bins[above] - bins[above - 1]) - spacing) < 0.05 * spacing
     x = torch.linspace(-1, 1, 256).unsqueeze(-1)
     target = 10.0 + 2.0 * torch.sin(3.0 * x)  # distances within 2 m of the line
-    errors = {}
-    for kind in ("twohot", "twohot_linear"):
-        torch.manual_seed(0)
-        head = make_head(kind, 1, 2, 64)
-        optimizer = torch.optim.Adam(head.parameters(), lr=3e-3)
-        for _ in range(300):
-            loss = head.nll(head(x), target).mean()
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-        errors[kind] = (head.predict(head(x)) - target).abs().mean().item()
+    errors = {k: fitted_error(k, x, target, 300, 3e-3) for k in ("twohot", "twohot_linear")}
     assert errors["twohot_linear"] < 0.1 and errors["twohot_linear"] < errors["twohot"] / 3, errors
     with pytest.raises(ValueError, match="distance_head option"):  # rewards go below 0
         make_agent("dreamer", reward_head="twohot_linear")

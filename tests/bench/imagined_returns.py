@@ -138,10 +138,9 @@ def main() -> None:
     batch = (sample_slices(replay) if args.starts == "replay"
              else evaluation_slices(cfg, agent, args.starts))
     if args.train_actor:
-        source = {"replay": replay, "starts": None}.get(args.train_on)
-        if args.train_on == "recent":
-            source = recent_replay(replay, args.recent, t.batch_size)
-        batches = (lambda: batch) if source is None else (lambda: sample_slices(source))
+        source = (recent_replay(replay, args.recent, t.batch_size)
+                  if args.train_on == "recent" else replay)
+        batches = (lambda: batch) if args.train_on == "starts" else (lambda: sample_slices(source))
         train_actor(agent, batches, args.train_actor, args.actor_lr or cfg.learner.actor_lr)
     with torch.no_grad():
         latents = model.observe(batch)
