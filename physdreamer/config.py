@@ -347,6 +347,32 @@ OmegaConf.register_new_resolver("resume_or", _resume_or, replace=True)
 register_configs()
 
 
+#: the subtrees that decide what a training run learns (its checkpoint records their values)
+LEARNING_SETTINGS = (
+    "seed", "velocity_reward", "robot", "perturbation", "agent", "dynamics", "learner", "train",
+    "collector",
+)
+#: ... less these: where the slot's checkpoint lies (a copied run moves it), and the
+#: resumable changes
+NOT_LEARNING_SETTINGS = ("dynamics.checkpoint", *RESUMABLE_CHANGES)
+
+
+def learning_settings(cfg: DictConfig) -> dict[str, Any]:
+    """``{dotted key: value}`` of every setting that shapes what a training run learns
+    (:data:`LEARNING_SETTINGS`, resolved): two runs that agree on these train the same agent."""
+    tree = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+    leaves = _leaves({key: tree[key] for key in LEARNING_SETTINGS if key in tree})
+    return {k: v for k, v in leaves.items() if not _under(k, NOT_LEARNING_SETTINGS)}
+
+
+def settings_differences(saved: dict[str, Any], cfg: DictConfig) -> dict[str, tuple[Any, Any]]:
+    """``{key: (cfg's value, saved value)}`` where ``cfg``'s learning settings differ from
+    ``saved`` (a checkpoint's); keys only one side has (a setting added or removed since) are
+    not compared."""
+    now = learning_settings(cfg)
+    return {k: (now[k], saved[k]) for k in sorted(now.keys() & saved.keys()) if now[k] != saved[k]}
+
+
 def accepted_kwargs(target: Any) -> dict[str, inspect.Parameter] | None:
     """The keywords ``target`` accepts; a class whose ``__init__`` forwards ``**kwargs`` to its
     bases accepts theirs too. None if it accepts anything."""

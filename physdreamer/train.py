@@ -16,7 +16,7 @@ from torchrl.collectors import Collector
 
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
-from physdreamer.config import EPISODE_STEPS
+from physdreamer.config import EPISODE_STEPS, learning_settings, settings_differences
 from physdreamer.data import make_replay, reopen_replay, sample_slices, save_replay
 from physdreamer.environment import make_env, scripted_policy
 from physdreamer.evaluate import evaluate
@@ -161,10 +161,28 @@ def collection_metrics(batch: TensorDictBase) -> dict[str, float]:
     }
 
 
+def check_settings(meta: dict, cfg: DictConfig, path: Path) -> None:
+    """Refuse to continue a checkpoint (its ``meta``) under other learning settings than it was
+    trained with (a preset changed since a figure's member was trained, say): ValueError naming
+    each key with both values. A checkpoint from before settings were recorded passes, with a
+    warning."""
+    if "settings" not in meta:
+        print(f"[physdreamer] warning: {path} records no settings; continuing it unchecked")
+        return
+    differences = settings_differences(meta["settings"], cfg)
+    if differences:
+        details = ", ".join(f"{k}={v!r} (checkpoint: {c!r})" for k, (v, c) in differences.items())
+        raise ValueError(
+            f"checkpoint {path} was trained with other settings: {details}. Continue it with "
+            f"its own (resume=<its folder>), or train these in a new folder"
+        )
+
+
 def training_finished(cfg: DictConfig, run_dir: str | Path) -> bool:
     """Whether ``run_dir`` holds this config's finished training: a checkpoint of the same agent,
-    robot and slot at ``train.env_steps`` or more, with no update or evaluation owed (resuming
-    it would only redraw the plots). Reads the checkpoint alone; builds nothing."""
+    robot, slot and learning settings at ``train.env_steps`` or more, with no update or
+    evaluation owed (resuming it would only redraw the plots). Reads the checkpoint alone;
+    builds nothing."""
     path = Run(run_dir).checkpoint
     if not path.is_file():
         return False
@@ -175,6 +193,7 @@ def training_finished(cfg: DictConfig, run_dir: str | Path) -> bool:
     counters, meta = payload["counters"], payload["meta"]
     return (
         all(meta.get(key) == value for key, value in checkpoint_meta(cfg).items())
+        and not settings_differences(meta.get("settings", {}), cfg)
         and counters["env_steps"] >= cfg.train.env_steps
         and counters.get("updates_owed", 0) == 0
         and counters.get("eval_owed", 0) == 0
@@ -197,6 +216,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     }
     t = cfg.train
     if run.checkpoint.exists():
+        check_settings(read_checkpoint(run.checkpoint)["meta"], cfg, run.checkpoint)
         counters |= load_checkpoint(
             run.checkpoint,
             modules={"agent": agent},
@@ -229,7 +249,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
             modules={"agent": agent},
             optimizers={"learner": learner},
             counters=counters,
-            meta=meta,
+            meta=meta | {"settings": learning_settings(cfg)},
         )
 
     stop = GracefulStop().install()  # SIGTERM/SIGINT from here on: checkpoint, then exit

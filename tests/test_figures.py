@@ -171,6 +171,23 @@ def test_fig4_rerun_skips_finished_trainings_and_evaluations(fig4):
     assert (folder / "results.md").is_file()
 
 
+def test_fig4_rerun_under_another_preset_refuses_its_trained_members(fig4, tmp_path: Path):
+    """A preset changed since the members were trained (a learning rate: no shape changes) is
+    not taken for finished, nor continued: the member fails naming the key, untouched."""
+    folder = tmp_path / "multirun"
+    shutil.copytree(fig4[0], folder)
+    before = stamps(folder, "checkpoint.pt")
+    result = subprocess.run(
+        [sys.executable, "launch.py", *FIG4, f"hydra.sweep.dir={folder}", "learner.actor_lr=1e-4"],
+        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300,
+    )
+    output = result.stdout + result.stderr
+    assert result.returncode != 0, output[-4000:]
+    assert "was trained with other settings: learner.actor_lr=0.0001" in output
+    assert "training finished" not in output
+    assert stamps(folder, "checkpoint.pt") == before
+
+
 def test_eval_under_overridden_values_writes_distinct_conditions(fig4, tmp_path: Path):
     run = tmp_path / "run"
     shutil.copytree(fig4[0] / "physdreamer_s0", run, ignore=shutil.ignore_patterns("replay"))
