@@ -88,9 +88,12 @@ def kl_loss(sequence: TensorDictBase, options: KLOptions) -> tuple[torch.Tensor,
     return loss, raw.mean().detach()
 
 
-def gaussian_nll(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Unit-Gaussian negative log-likelihood without its constant, summed over the last dim."""
-    return 0.5 * (prediction - target).square().sum(-1)
+def gaussian_nll(
+    prediction: torch.Tensor, target: torch.Tensor, std: float = 1.0
+) -> torch.Tensor:
+    """Negative log-likelihood of ``target`` under a Gaussian of mean ``prediction`` and fixed
+    ``std``, without its constant, summed over the last dim."""
+    return 0.5 * ((prediction - target) / std).square().sum(-1)
 
 
 class PercentileScale(nn.Module):
@@ -290,7 +293,7 @@ class DynamicsLoss(LossModule):
         kl, raw_kl = kl_loss(sequence, self.kl)
         return TensorDict(
             loss_dyn_kl=kl,
-            loss_dyn_reco=gaussian_nll(out["x_hat"], proprio).mean(),
+            loss_dyn_reco=gaussian_nll(out["x_hat"], proprio, self.dynamics.proprio_std).mean(),
             kl_dyn=raw_kl,
         )
 

@@ -9,9 +9,9 @@ from conftest import ROBUST, collect, make_agent, slices
 
 from physdreamer.agent import predict_open_loop
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
-from physdreamer.dynamics import LearnedDynamics
+from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
 from physdreamer.learner import Learner, pretrain_dynamics
-from physdreamer.losses import KLOptions
+from physdreamer.losses import DynamicsLoss, KLOptions
 
 
 def snapshot(module: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -118,6 +118,24 @@ def test_checkpoint_round_trip_reproduces_the_next_update(options, sim_batch, tm
     assert (fresh_learner.num_updates, fresh_learner.num_dynamics_updates) == (2, 0)
     assert fresh_learner.update(batch) == expected
     assert fresh_learner.num_dynamics_updates == 2
+
+
+def test_proprio_std_weighs_the_reconstruction_and_is_kept_by_the_frozen_slot(sim_batch, tmp_path):
+    torch.manual_seed(0)
+    unit, tight = LearnedDynamics(), LearnedDynamics(proprio_std=0.3)
+    tight.load_state_dict(unit.state_dict())
+    batch = sim_batch(batch=3, length=10)
+    torch.manual_seed(1)
+    a = DynamicsLoss(unit)(batch)
+    torch.manual_seed(1)
+    b = DynamicsLoss(tight)(batch)
+    assert float(a["loss_dyn_reco"]) > 0
+    assert torch.allclose(b["loss_dyn_reco"], a["loss_dyn_reco"] / 0.09, rtol=1e-5)
+    assert torch.equal(b["loss_dyn_kl"], a["loss_dyn_kl"])
+    save_dynamics(tight, tmp_path / "dynamics.pt", "heron")
+    assert load_frozen_dynamics(tmp_path / "dynamics.pt", robot="heron").proprio_std == 0.3
+    with pytest.raises(ValueError, match="proprio_std > 0"):
+        LearnedDynamics(proprio_std=0.0)
 
 
 def open_loop_errors(dynamics: LearnedDynamics, batch) -> tuple[float, float]:

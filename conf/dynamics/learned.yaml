@@ -9,3 +9,4 @@ model:
   stoch: 5
   deter: 50
   hidden: 50
+  proprio_std: 1.0   # the x decoder's Gaussian std in the reconstruction loss (v1: 1)

@@ -17,7 +17,8 @@ CHECKPOINT_KIND = "learned_dynamics"
 
 class LearnedDynamics(DynamicsModel):
     """Dynamics RSSM (DESIGN §4): posterior corrects with the raw ``x [*B, X]``, the transition
-    consumes the action ``[*B, A]``; ``decode`` is ``MLP(decoder_layers x decoder_units)``.
+    consumes the action ``[*B, A]``; ``decode`` is ``MLP(decoder_layers x decoder_units)``, read
+    as the mean of a Gaussian of std ``proprio_std`` (v1: 1) in the reconstruction loss.
     ``state_dim = stoch``, ``belief_dim = deter``."""
 
     def __init__(
@@ -30,8 +31,11 @@ class LearnedDynamics(DynamicsModel):
         decoder_layers: int = 1,
         decoder_units: int = 60,
         min_std: float = 0.1,
+        proprio_std: float = 1.0,
     ) -> None:
         super().__init__()
+        if not proprio_std > 0:
+            raise ValueError(f"need proprio_std > 0, got {proprio_std}")
         self.config = dict(
             proprio_dim=proprio_dim,
             action_dim=action_dim,
@@ -41,7 +45,9 @@ class LearnedDynamics(DynamicsModel):
             decoder_layers=decoder_layers,
             decoder_units=decoder_units,
             min_std=min_std,
+            proprio_std=proprio_std,
         )
+        self.proprio_std = proprio_std
         self.rssm = RSSM(proprio_dim, action_dim, stoch, deter, hidden, min_std)
         self.decoder = mlp(stoch + deter, proprio_dim, decoder_layers, decoder_units)
         self.state_dim, self.belief_dim = stoch, deter

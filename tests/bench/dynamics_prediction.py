@@ -38,11 +38,11 @@ from physdreamer.pretrain import collect, dynamics_kl  # noqa: E402
 TEST_POLICIES = ("scripted", "noisy", "random")
 
 
-def config(robot: str, policy: str, seed: int):
+def config(robot: str, policy: str, seed: int, overrides: list[str] = ()):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         return compose("config", overrides=[
             f"robot={robot}", "dynamics=learned", f"pretrain.policy={policy}", f"seed={seed}",
-            "progress=false",
+            "progress=false", *overrides,
         ])
 
 
@@ -53,14 +53,26 @@ def main() -> None:
     parser.add_argument("--train-steps", type=int, default=20_000)
     parser.add_argument("--updates", type=int, default=3000)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--settings", nargs="+", default=[""],
+                        help="sets of overrides of dynamics.* (one quoted string each, e.g. "
+                             "'dynamics.lr=1e-3 dynamics.model.proprio_std=0.3') to train each "
+                             "KL variant with; '' is conf/dynamics/learned.yaml")
+    parser.add_argument("--variants", nargs="+", default=["v1", "preset", "no_free_nats"],
+                        help="KL variants: v1, preset, no_free_nats")
+    parser.add_argument("--init-seeds", type=int, nargs="+", default=[0],
+                        help="torch seeds of the models' initialisation and slice draws")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scratch = Path(tempfile.mkdtemp())
     variants = {
-        "v1 (1.5 nats on the batch mean)": KLOptions(1.5, "batch_mean"),
-        "preset (agent config)": None,
-        "no free nats, balance 0.8": KLOptions(0.0, "batch_mean", 0.8),
+        "v1": ("v1 (1.5 nats on the batch mean)", KLOptions(1.5, "batch_mean")),
+        "preset": ("preset (agent config)", None),
+        "no_free_nats": ("no free nats, balance 0.8", KLOptions(0.0, "batch_mean", 0.8)),
     }
+    runs = [
+        (v, settings.split(), seed)
+        for v in args.variants for settings in args.settings for seed in args.init_seeds
+    ]
     print("| robot | model | test data | u | v | r | constant u | v | r | ratio u | v | r |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for robot in args.robots:
@@ -72,8 +84,11 @@ def main() -> None:
             for policy in TEST_POLICIES
         }
         models = {"analytic": analytic_dynamics(robot)}
-        for name, kl in variants.items():
-            torch.manual_seed(0)
+        for variant, overrides, seed in runs:
+            name = ", ".join([variants[variant][0], *overrides])
+            name += f" (seed {seed})" if len(args.init_seeds) > 1 else ""
+            kl, cfg = variants[variant][1], config(robot, args.train_policy, 0, overrides)
+            torch.manual_seed(seed)
             dynamics = instantiate(cfg.dynamics.model)
             start = time.perf_counter()
             pretrain_dynamics(dynamics, lambda t=train: sample_slices(t), args.updates,
