@@ -1,0 +1,4 @@
+- agent=dreamer
+- seed=2
+- threads=1
+- progress=false
