@@ -1,0 +1,9 @@
+- mode=transfer
+- transfer=heron_to_husky
+- robot=husky
+- dynamics=analytic
+- transfer.source_run=/tmp/pd/runs/lin_s0
+- transfer.updates=4100
+- seed=0
+- threads=1
+- progress=false
