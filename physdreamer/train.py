@@ -216,6 +216,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     }
     t = cfg.train
     if run.checkpoint.exists():
+        # before loading, so that a changed size is named as the setting, not as a shape
         check_settings(read_checkpoint(run.checkpoint)["meta"], cfg, run.checkpoint)
         counters |= load_checkpoint(
             run.checkpoint,

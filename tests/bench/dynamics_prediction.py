@@ -17,6 +17,7 @@ import argparse
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -38,7 +39,7 @@ from physdreamer.pretrain import collect, dynamics_kl  # noqa: E402
 TEST_POLICIES = ("scripted", "noisy", "random")
 
 
-def config(robot: str, policy: str, seed: int, overrides: list[str] = ()):
+def config(robot: str, policy: str, seed: int, overrides: Sequence[str] = ()):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         return compose("config", overrides=[
             f"robot={robot}", "dynamics=learned", f"pretrain.policy={policy}", f"seed={seed}",
