@@ -22,7 +22,7 @@ from physdreamer.heads import make_head
 from physdreamer.losses import ActorLoss, KLOptions, PercentileScale, ValueLoss, WorldModelLoss
 from physdreamer.models import LaserDecoder, LaserEncoder, make_actor
 from physdreamer.policy import FilterPolicy, make_primer
-from physdreamer.rssm import RSSM, filter_sequence
+from physdreamer.rssm import RSSM, filter_sequence, roll_prior
 from physdreamer.world_model import WorldModel, reset_mask, reward_input_dim
 
 PROPRIO_DIM = 3
@@ -254,12 +254,11 @@ def predict_open_loop(
     keep = reset_mask(batch)[:, :observed]
     prev_action = torch.cat([torch.zeros_like(action[:, :1]), action[:, : observed - 1]], 1)
     post = filter_sequence(dynamics, proprio[:, :observed], prev_action, keep)
-    state, belief = post["post_mean"][:, -1], post["belief"][:, -1]
-    predictions = []
-    for k in range(observed - 1, observed - 1 + horizon):
-        state, _, _, belief = dynamics.prior_step(state, belief, action[:, k])
-        predictions.append(dynamics.decode(state, belief))
-    return torch.stack(predictions, 1), proprio[:, observed : observed + horizon]
+    inputs = action[:, observed - 1 : observed - 1 + horizon]
+    states, beliefs = roll_prior(
+        dynamics, post["post_mean"][:, -1], post["belief"][:, -1], inputs, sample=False
+    )
+    return dynamics.decode(states, beliefs), proprio[:, observed : observed + horizon]
 
 
 def open_loop_errors(

@@ -47,6 +47,7 @@ def build_learner(cfg: DictConfig, agent: nn.Module, **overrides) -> Learner:
         dynamics_lr=cfg.dynamics.lr,
         dynamics_train_every=cfg.dynamics.train_every,
         dynamics_train_steps=cfg.dynamics.train_steps,
+        dynamics_overshoot=cfg.dynamics.overshoot,
     )
     return Learner(agent, **(kwargs | overrides))
 

@@ -92,6 +92,7 @@ class DynamicsConf:
     checkpoint: str | None = MISSING  # each option sets it (null, or ??? for frozen)
     train_every: int = 0  # learned only: world-model updates between dynamics sessions
     train_steps: int = 0  # learned only: dynamics updates per session
+    overshoot: int = 0  # learned only: steps of open-loop prior rollout x is also decoded along
     lr: float = 0.0
     model: Any = MISSING
 

@@ -61,7 +61,8 @@ class Learner:
 
     ``dynamics_train_every`` / ``dynamics_train_steps``: a trainable (learned) dynamics slot runs
     ``dynamics_train_steps`` updates of its own after every ``dynamics_train_every``-th update
-    (ignored for the other slots).
+    (ignored for the other slots), with ``dynamics_overshoot`` steps of open-loop
+    reconstruction (:class:`DynamicsLoss`).
     ``train_env_model=False`` (transfer): encoder, environment RSSM and laser decoder are in no
     optimizer and run without gradient; the reward head trains iff ``train_reward``.
     """
@@ -77,6 +78,7 @@ class Learner:
         grad_clip: float = 100.0,
         dynamics_train_every: int = 10,
         dynamics_train_steps: int = 50,
+        dynamics_overshoot: int = 0,
         train_env_model: bool = True,
         train_reward: bool = True,
     ) -> None:
@@ -96,7 +98,9 @@ class Learner:
         if train_reward:
             model_params += list(world_model.reward_head.parameters())
         self.dynamics_loss = (
-            DynamicsLoss(dynamics, kl=agent.dynamics_kl) if self.trains_dynamics else None
+            DynamicsLoss(dynamics, kl=agent.dynamics_kl, overshoot=dynamics_overshoot)
+            if self.trains_dynamics
+            else None
         )
         self.params = {
             "model": model_params,
@@ -220,13 +224,15 @@ def pretrain_dynamics(
     grad_clip: float = 100.0,
     progress: bool = True,
     kl: KLOptions | None = None,
+    overshoot: int = 0,
 ) -> list[dict[str, float]]:
     """Train ``dynamics`` alone for ``steps`` updates on slices drawn from ``sample()`` (replay of
-    any policy's data), its KL formed by ``kl`` (default: 1.5 free nats on the batch mean);
-    returns each step's ``loss_dyn_kl`` / ``loss_dyn_reco`` / ``kl_dyn``."""
+    any policy's data), its KL formed by ``kl`` (default: 1.5 free nats on the batch mean) and
+    ``overshoot`` steps of open-loop reconstruction (:class:`DynamicsLoss`); returns each
+    step's ``loss_dyn_kl`` / ``loss_dyn_reco`` / ``kl_dyn`` (and ``loss_dyn_overshoot``)."""
     if not dynamics.trainable:
         raise ValueError("pretrain_dynamics needs a trainable (learned, not frozen) dynamics model")
-    loss = DynamicsLoss(dynamics, kl=kl)
+    loss = DynamicsLoss(dynamics, kl=kl, overshoot=overshoot)
     params = list(dynamics.parameters())
     optimizer = torch.optim.Adam(params, lr=lr)
     history = []

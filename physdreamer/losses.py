@@ -22,6 +22,7 @@ from physdreamer.data import check_finite
 from physdreamer.dynamics.learned import LearnedDynamics
 from physdreamer.heads import MSEHead
 from physdreamer.imagination import imagine
+from physdreamer.rssm import open_loop_windows, roll_prior
 from physdreamer.world_model import (
     WorldModel,
     observed_sequence,
@@ -264,7 +265,11 @@ class WorldModelLoss(LossModule):
 
 class DynamicsLoss(LossModule):
     """The learned dynamics alone: its KL (free nats on the mean) and the ``x`` reconstruction
-    from its posteriors, over the ``T + 1`` proprio observations of a slice ``[B, T]``."""
+    from its posteriors, over the ``T + 1`` proprio observations of a slice ``[B, T]``.
+    ``overshoot > 0`` adds the reconstruction along open-loop prior rollouts of that many steps
+    from every :data:`OVERSHOOT_STRIDE`-th posterior, driven by the replayed actions and at the
+    prior's mean, as Fig. 2 predicts (``loss_dyn_overshoot``; PlaNet's observation overshooting).
+    """
 
     @dataclass
     class _AcceptedKeys:
@@ -278,24 +283,45 @@ class DynamicsLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
-    def __init__(self, dynamics: LearnedDynamics, *, kl: KLOptions | None = None) -> None:
+    def __init__(
+        self, dynamics: LearnedDynamics, *, kl: KLOptions | None = None, overshoot: int = 0
+    ) -> None:
         super().__init__()
-        self.dynamics, self.kl = dynamics, kl or KLOptions(1.5)
+        if overshoot < 0:
+            raise ValueError(f"the dynamics overshoot must be >= 0, got {overshoot}")
+        self.dynamics, self.kl, self.overshoot = dynamics, kl or KLOptions(1.5), overshoot
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
     def forward(self, batch: TensorDictBase) -> TensorDict:
         batch = _validated(batch, vars(self.tensor_keys))
-        proprio = observed_sequence(batch, "proprio")
-        out = self.dynamics.observe(proprio, previous_sequence(batch, "action"), reset_mask(batch))
+        proprio, actions = observed_sequence(batch, "proprio"), previous_sequence(batch, "action")
+        keep = reset_mask(batch)
+        out = self.dynamics.observe(proprio, actions, keep)
         sequence = TensorDict(out, batch_size=proprio.shape[:2])
         kl, raw_kl = kl_loss(sequence, self.kl)
-        return TensorDict(
+        losses = TensorDict(
             loss_dyn_kl=kl,
             loss_dyn_reco=gaussian_nll(out["x_hat"], proprio, self.dynamics.proprio_std).mean(),
             kl_dyn=raw_kl,
         )
+        if self.overshoot:
+            losses["loss_dyn_overshoot"] = self._overshoot(out, proprio, actions, keep)
+        return losses
+
+    def _overshoot(self, out, proprio, actions, keep) -> torch.Tensor:
+        """Reconstruction NLL of ``x`` along the open-loop prior, over the valid steps."""
+        model, steps = self.dynamics, self.overshoot
+        state, belief, inputs, valid = open_loop_windows(
+            out["post_mean"], out["belief"], actions, keep, steps, OVERSHOOT_STRIDE
+        )
+        states, beliefs = roll_prior(model, state, belief, inputs, sample=False)
+        target = proprio[:, 1:].unfold(1, steps, OVERSHOOT_STRIDE).movedim(-1, 2)
+        predicted = model.decode(states, beliefs).reshape(target.shape)
+        nll = gaussian_nll(predicted, target, model.proprio_std)
+        valid = valid.to(nll.dtype)
+        return (nll * valid).sum() / valid.sum().clamp(min=1.0)
 
 
 class ActorLoss(LossModule):

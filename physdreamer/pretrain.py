@@ -88,6 +88,7 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
         grad_clip=cfg.learner.grad_clip,
         progress=cfg.progress is not False,
         kl=dynamics_kl(cfg.agent.model),
+        overshoot=cfg.dynamics.overshoot,
     )
     logger = MetricsLogger(run_dir, cfg)
     wall = {"time/wall_s": int(time.monotonic() - started)}  # what a frozen slot's run adds

@@ -77,6 +77,47 @@ def filter_sequence(
     return dict(zip(SEQUENCE_KEYS, outs, strict=True))
 
 
+def open_loop_windows(
+    state: torch.Tensor, belief: torch.Tensor, inputs: torch.Tensor, keep: torch.Tensor,
+    steps: int, stride: int = 1,
+) -> tuple[torch.Tensor, ...]:
+    """Open-loop windows over a filtered slice: ``state``/``belief`` ``[B, K, ...]`` the latents,
+    ``inputs [B, K, I]`` what the prior step for ``k`` consumes (``u_{k-1}``), ``keep [B, K]``.
+    Windows start at the latents ``k = 0, stride, .. <= K - 1 - steps`` and cover ``k + 1 ..
+    k + steps``. Returns the start ``state``/``belief`` ``[B * S, ...]`` (``S`` windows), their
+    inputs ``[B * S, steps, I]`` and ``valid`` (no episode start in the window) ``[B, S, steps]``.
+    """
+    batch, length = keep.shape
+    if length - steps < 1:
+        raise ValueError(f"cannot roll {steps} steps open loop in a slice of {length - 1}")
+    windows = inputs[:, 1:].unfold(1, steps, stride).movedim(-1, 2)
+    starts = windows.shape[1]
+    first = slice(0, (starts - 1) * stride + 1, stride)
+    valid = keep[:, 1:].unfold(1, steps, stride).to(torch.int8).cumprod(-1).bool()
+    return (
+        state[:, first].reshape(batch * starts, -1),
+        belief[:, first].reshape(batch * starts, -1),
+        windows.reshape(batch * starts, steps, -1),
+        valid,
+    )
+
+
+def roll_prior(
+    model: StateSpaceModel, state: torch.Tensor, belief: torch.Tensor, inputs: torch.Tensor,
+    sample: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The prior of ``model`` rolled open loop from ``(state, belief) [N, ...]`` through
+    ``inputs [N, H, I]``; each state a sample, or (``sample=False``) the prior's mean. Returns
+    the states ``[N, H, stoch]`` and beliefs ``[N, H, deter]`` of the ``H`` steps."""
+    states, beliefs = [], []
+    for inp in inputs.unbind(1):
+        mean, _, state, belief = model.prior_step(state, belief, inp)
+        state = state if sample else mean
+        states.append(state)
+        beliefs.append(belief)
+    return torch.stack(states, 1), torch.stack(beliefs, 1)
+
+
 def _gru(cell: nn.GRUCell, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     """``nn.GRUCell`` over any leading batch shape."""
     return cell(x.reshape(-1, x.shape[-1]), h.reshape(-1, h.shape[-1])).reshape(h.shape)

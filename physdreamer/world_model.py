@@ -36,7 +36,7 @@ from envs.shore_following import (
 from physdreamer.dynamics.base import DynamicsModel
 from physdreamer.heads import MSEHead
 from physdreamer.models import LaserDecoder, LaserEncoder, inverse_range
-from physdreamer.rssm import RSSM, filter_sequence
+from physdreamer.rssm import RSSM, filter_sequence, open_loop_windows, roll_prior
 
 ENV_INPUTS = ("proprio", "action")
 REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
@@ -294,24 +294,12 @@ class WorldModel(nn.Module):
         features of latents ``k + 1 .. k + steps``, ``[B, S, steps, F_env]`` (``S`` starts),
         and ``valid`` (no episode start in the window) ``[B, S, steps]``. ``sample``: each
         prior state is a sample, or (False) the prior's mean."""
-        batch, length = latents.batch_size
-        if length - steps < 1:
-            raise ValueError(f"cannot roll {steps} steps open loop in a slice of {length - 1}")
         env = latents["env"]
-        windows = latents["env_input"][:, 1:].unfold(1, steps, stride).movedim(-1, 2)
-        starts = windows.shape[1]
-        first = slice(0, (starts - 1) * stride + 1, stride)
-        state = env["state"][:, first].reshape(batch * starts, -1)
-        belief = env["belief"][:, first].reshape(batch * starts, -1)
-        inputs = windows.reshape(batch * starts, steps, -1)
-        keep = latents["keep"][:, 1:].unfold(1, steps, stride)
-        valid = keep.to(torch.int8).cumprod(-1).bool()
-        features = []
-        for k in range(steps):
-            mean, _, state, belief = self.env_rssm.prior_step(state, belief, inputs[:, k])
-            state = state if sample else mean
-            features.append(torch.cat([state, belief], -1))
-        return torch.stack(features, 1).reshape(batch, starts, steps, -1), valid
+        state, belief, inputs, valid = open_loop_windows(
+            env["state"], env["belief"], latents["env_input"], latents["keep"], steps, stride
+        )
+        states, beliefs = roll_prior(self.env_rssm, state, belief, inputs, sample)
+        return torch.cat([states, beliefs], -1).reshape(*valid.shape, -1), valid
 
     def initial_recurrent(self, batch_shape: torch.Size, device=None) -> TensorDict:
         """The online filter's state before an episode: initial latents and zero previous

@@ -12,6 +12,7 @@ from physdreamer.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
 from physdreamer.learner import Learner, pretrain_dynamics
 from physdreamer.losses import DynamicsLoss, KLOptions
+from physdreamer.world_model import observed_sequence, previous_sequence, reset_mask
 
 
 def snapshot(module: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -136,6 +137,42 @@ def test_proprio_std_weighs_the_reconstruction_and_is_kept_by_the_frozen_slot(si
     assert load_frozen_dynamics(tmp_path / "dynamics.pt", robot="heron").proprio_std == 0.3
     with pytest.raises(ValueError, match="proprio_std > 0"):
         LearnedDynamics(proprio_std=0.0)
+
+
+def test_dynamics_overshoot_decodes_x_along_the_open_loop_prior(sim_batch):
+    torch.manual_seed(0)
+    dynamics = LearnedDynamics()
+    batch = sim_batch(batch=2, length=9)
+    batch["is_init"][1, 6] = True  # an episode starts inside the slice of row 1
+    torch.manual_seed(1)
+    plain = DynamicsLoss(dynamics)(batch)
+    torch.manual_seed(1)
+    losses = DynamicsLoss(dynamics, overshoot=4)(batch)
+    for key in plain.keys():
+        torch.testing.assert_close(losses[key], plain[key])
+    # by hand: windows start at the posterior means k = 0 and 4 (stride 4) of the 10 observed
+    # x, roll the prior mean with the replayed actions and decode x_{k+1..k+4}
+    torch.manual_seed(1)
+    proprio, actions = observed_sequence(batch, "proprio"), previous_sequence(batch, "action")
+    keep = reset_mask(batch)
+    post = dynamics.observe(proprio, actions, keep)
+    total, count = 0.0, 0
+    for row in range(2):
+        for start in (0, 4):
+            state, belief = post["post_mean"][row, start], post["belief"][row, start]
+            for k in range(start + 1, start + 5):
+                if not keep[row, start + 1 : k + 1].all():
+                    break  # row 1: the window from k = 4 ends at the episode start k = 6
+                state, _, _, belief = dynamics.prior_step(state, belief, actions[row, k])
+                error = dynamics.decode(state, belief) - proprio[row, k]
+                total, count = total + 0.5 * float(error.square().sum()), count + 1
+    assert count == 4 + 4 + 4 + 1
+    assert float(losses["loss_dyn_overshoot"]) == pytest.approx(total / count, rel=1e-5)
+    # it trains the transition, not only the decoder
+    (grad,) = torch.autograd.grad(losses["loss_dyn_overshoot"], dynamics.rssm.cell.weight_hh)
+    assert grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="overshoot must be >= 0"):
+        DynamicsLoss(dynamics, overshoot=-1)
 
 
 def open_loop_errors(dynamics: LearnedDynamics, batch) -> tuple[float, float]:

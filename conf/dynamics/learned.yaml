@@ -4,6 +4,7 @@ checkpoint: null
 train_every: 10    # world-model updates between two dynamics sessions
 train_steps: 50    # dynamics updates per session
 lr: 2.0e-4
+overshoot: 0       # steps of open-loop prior rollout the x reconstruction also trains on (0: none)
 model:
   _target_: physdreamer.dynamics.learned.LearnedDynamics
   stoch: 5

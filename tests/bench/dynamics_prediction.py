@@ -94,7 +94,8 @@ def main() -> None:
             start = time.perf_counter()
             pretrain_dynamics(dynamics, lambda t=train: sample_slices(t), args.updates,
                               lr=cfg.dynamics.lr, progress=False,
-                              kl=kl or dynamics_kl(cfg.agent.model))
+                              kl=kl or dynamics_kl(cfg.agent.model),
+                              overshoot=cfg.dynamics.overshoot)
             print(f"[bench] {robot} {name}: {args.updates} updates in "
                   f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
             models[f"learned, {name}"] = dynamics
