@@ -1,0 +1,5 @@
+- dynamics=frozen
+- dynamics.checkpoint=pretrain
+- seed=2
+- threads=1
+- progress=false
