@@ -1,0 +1,4 @@
+- dynamics=learned
+- seed=2
+- threads=1
+- progress=false
