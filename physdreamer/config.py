@@ -448,6 +448,7 @@ _BOUNDS = (
     ("train.eval_every_episodes", 1, True),
     ("train.checkpoint_every_updates", 1, True),
     ("eval.episodes", 1, True),
+    ("dynamics.overshoot", 0, True),
     ("learner.model_lr", 0, False),
     ("learner.actor_lr", 0, False),
     ("learner.value_lr", 0, False),
@@ -500,6 +501,17 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(
             f"train.env_steps ({cfg.train.env_steps}) and pretrain.env_steps "
             f"({cfg.pretrain.env_steps}) must be whole episodes: multiples of {EPISODE_STEPS}"
+        )
+    overshoot = cfg.dynamics.overshoot
+    if overshoot and not (cfg.agent.uses_dynamics and cfg.dynamics.name == "learned"):
+        raise ValueError(
+            f"dynamics.overshoot={overshoot} trains a learned dynamics slot; "
+            f"dynamics={cfg.dynamics.name} with agent={cfg.agent.name} has none to train"
+        )
+    if overshoot > min(cfg.train.seq_len, cfg.pretrain.seq_len):
+        raise ValueError(
+            f"dynamics.overshoot={overshoot} does not fit in a slice of train.seq_len="
+            f"{cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len} steps"
         )
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")

@@ -100,6 +100,17 @@ def test_typo_and_wrong_type_fail_naming_the_key():
         schema.validate(bad)
 
 
+def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit():
+    schema.validate(compose_cfg("dynamics=learned", "dynamics.overshoot=45"))
+    for overrides, message in (
+        (("dynamics=analytic", "dynamics.overshoot=45"), "dynamics=analytic .* has none"),
+        (("dynamics=learned", "dynamics.overshoot=51"), "does not fit .* train.seq_len=50"),
+        (("dynamics=learned", "dynamics.overshoot=-1"), "dynamics.overshoot must be >= 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            schema.validate(compose_cfg(*overrides))
+
+
 def test_unknown_group_option_lists_the_choices():
     with pytest.raises(ConfigCompositionException, match="agent/dremer"):
         compose_cfg("agent=dremer")
