@@ -95,6 +95,8 @@ class DynamicsConf:
     overshoot: int = 0  # learned only: steps of open-loop prior rollout x is also decoded along
     lr: float = 0.0
     model: Any = MISSING
+    # frozen with checkpoint=pretrain only: the pretrained slot's settings, over learned.yaml's
+    pretrain: Any = field(default_factory=dict)
 
 
 @dataclass
@@ -513,6 +515,7 @@ def validate(cfg: DictConfig) -> None:
             f"dynamics.overshoot={overshoot} does not fit in a slice of train.seq_len="
             f"{cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len} steps"
         )
+    _check_pretrained_slot(cfg)
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (
@@ -580,6 +583,45 @@ def pretrains_dynamics(cfg: DictConfig) -> bool:
         and OmegaConf.select(cfg, "dynamics.name", default=None) == "frozen"
         and OmegaConf.select(cfg, "dynamics.checkpoint", default=None) == PRETRAIN
     )
+
+
+def _set_values(node: Any) -> dict:
+    """The leaves of a mapping that are not null (null: "the default"), nested as they were."""
+    out = {}
+    items = OmegaConf.to_container(node) if isinstance(node, DictConfig) else node
+    for key, value in items.items():
+        value = _set_values(value) if isinstance(value, dict) else value
+        if value is not None and value != {}:
+            out[key] = value
+    return out
+
+
+def pretrained_dynamics(cfg: DictConfig) -> DictConfig:
+    """The learned slot a training run pretrains for its frozen slot (or a transfer comparison
+    for the target robot): ``conf/dynamics/learned.yaml`` with the values ``dynamics.pretrain``
+    sets (not null) over it."""
+    overrides = _set_values(cfg.dynamics.get("pretrain") or {})
+    return OmegaConf.merge(group_option("dynamics", "learned"), overrides)
+
+
+def _check_pretrained_slot(cfg: DictConfig) -> None:
+    """``dynamics.pretrain`` set only where the run pretrains, and its overshoot fits."""
+    if cfg.dynamics.name != "frozen":
+        return
+    if not pretrains_dynamics(cfg):
+        if _set_values(cfg.dynamics.get("pretrain") or {}):
+            raise ValueError(
+                "dynamics.pretrain.* sets the slot a run pretrains (dynamics.checkpoint="
+                f"{PRETRAIN}); dynamics.checkpoint={cfg.dynamics.checkpoint} is already trained"
+            )
+        return
+    learned = pretrained_dynamics(cfg)
+    if not 0 <= learned.overshoot <= cfg.pretrain.seq_len:
+        raise ValueError(
+            f"dynamics.pretrain.overshoot={learned.overshoot} must lie in [0, pretrain.seq_len="
+            f"{cfg.pretrain.seq_len}]"
+        )
+    check_target_kwargs(learned.model, "dynamics.pretrain.model")
 
 
 def pretrained_checkpoint(run_dir: str | Path) -> Path:

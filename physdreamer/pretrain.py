@@ -17,8 +17,8 @@ from torchrl.collectors import Collector
 
 from physdreamer.agent import predict_open_loop
 from physdreamer.config import (
-    group_option,
     pretrained_checkpoint,
+    pretrained_dynamics,
     pretrains_dynamics,
     save_config,
     with_groups,
@@ -117,16 +117,15 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
 
 def pretrain_once(cfg: DictConfig, folder: Path) -> Path:
     """``folder/dynamics.pt`` of ``cfg.robot``: ``mode=pretrain_dynamics`` with the learned slot
-    in ``folder``, skipped when the file is there (a killed pretraining starts again)."""
+    of :func:`pretrained_dynamics` in ``folder``, skipped when the file is there (a killed
+    pretraining starts again)."""
     path = folder / "dynamics.pt"
     if path.is_file():
         print(f"[physdreamer] {path}: pretrained, skipped", flush=True)
         return path
     if folder.exists():
         shutil.rmtree(folder)  # a killed pretraining: its replay cannot be extended
-    learned = with_groups(
-        cfg, mode="pretrain_dynamics", dynamics=group_option("dynamics", "learned")
-    )
+    learned = with_groups(cfg, mode="pretrain_dynamics", dynamics=pretrained_dynamics(cfg))
     save_config(learned, folder)
     print(f"[physdreamer] {folder}: pretraining the {cfg.robot.name}'s dynamics", flush=True)
     return pretrain(learned, folder)

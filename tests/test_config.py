@@ -111,6 +111,27 @@ def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit()
             schema.validate(compose_cfg(*overrides))
 
 
+def test_pretrained_slot_settings_apply_where_the_run_pretrains_only(tmp_path):
+    """``dynamics.pretrain.*`` sets the learned slot a frozen run pretrains; null keeps
+    learned.yaml's value; with a trained checkpoint, or too long an overshoot, it is refused."""
+    frozen = ("dynamics=frozen", "dynamics.checkpoint=pretrain")
+    cfg = compose_cfg(*frozen, "dynamics.pretrain.model.proprio_std=0.3")
+    schema.validate(cfg)
+    learned = schema.pretrained_dynamics(cfg)
+    assert learned.model.proprio_std == 0.3 and learned.overshoot == 0
+    assert learned.model._target_.endswith("LearnedDynamics") and learned.model.deter == 50
+    checkpoint = tmp_path / "dynamics.pt"
+    checkpoint.touch()
+    for overrides, message in (
+        (("dynamics=frozen", f"dynamics.checkpoint={checkpoint}", "dynamics.pretrain.overshoot=9"),
+         "already trained"),
+        ((*frozen, "dynamics.pretrain.overshoot=51"), r"must lie in \[0, pretrain.seq_len=50\]"),
+        ((*frozen, "+dynamics.pretrain.model.depth=2"), "dynamics.pretrain.model.*depth"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            schema.validate(compose_cfg(*overrides))
+
+
 def test_unknown_group_option_lists_the_choices():
     with pytest.raises(ConfigCompositionException, match="agent/dremer"):
         compose_cfg("agent=dremer")

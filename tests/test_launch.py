@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from physdreamer.checkpoint import read_checkpoint
 
@@ -199,11 +200,15 @@ def test_frozen_slot_pretrained_in_the_training_run(tmp_path: Path):
     default's) takes the run's slot and does not pretrain again; ``mode=eval`` rebuilds it."""
     run = tmp_path / "run"
     args = ("experiment=smoke", "dynamics=frozen", "dynamics.checkpoint=pretrain")
-    first = ok(launch(*args, "train.env_steps=500", f"hydra.run.dir={run}"))
+    slot = ("dynamics.pretrain.overshoot=3", "dynamics.pretrain.model.proprio_std=0.3")
+    first = ok(launch(*args, *slot, "train.env_steps=500", f"hydra.run.dir={run}"))
     dyn = run / "dynamics" / "dynamics.pt"
     assert dyn.is_file() and "pretraining the heron's dynamics" in first.stdout
-    walls = [v for _, _, name, v in metric_values(run / "dynamics") if name == "time/wall_s"]
+    metrics = metric_values(run / "dynamics")
+    walls = [v for _, _, name, v in metrics if name == "time/wall_s"]
     assert len(walls) == 1 and float(walls[0]) >= 0
+    assert any(name == "train/loss_dyn_overshoot" for _, _, name, _ in metrics)
+    assert torch.load(dyn, weights_only=True)["config"]["proprio_std"] == 0.3
     stamp = dyn.stat().st_mtime_ns
     again = ok(launch(f"resume={run}", "train.env_steps=1000"))
     assert "pretrained, skipped" in again.stdout and dyn.stat().st_mtime_ns == stamp

@@ -9,3 +9,7 @@ model:
   _target_: physdreamer.dynamics.learned.load_frozen_dynamics
   checkpoint: ${..checkpoint}
   robot: ${robot.name}
+pretrain:          # with checkpoint=pretrain: the slot it pretrains; null keeps learned.yaml's value
+  overshoot: null
+  model:
+    proprio_std: null
