@@ -38,8 +38,9 @@ from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-from physdreamer.config import run_folder_config, with_groups
+from physdreamer.config import group_option, run_folder_config, with_groups
 from physdreamer.evaluate import COMPONENTS
 from physdreamer.plots import prediction_errors_plot, robustness_boxplot, transfer_figure
 from physdreamer.prediction import (
@@ -202,9 +203,23 @@ def effective_config(cfg: DictConfig) -> DictConfig:
     return with_groups(source, **own, mode=cfg.mode, seed=cfg.seed)
 
 
+def with_option_defaults(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with the keys its robot, perturbation and dynamics nodes lack (a run older than
+    the key) taken from their options' files as they are now: a new key's default keeps the
+    behaviour from before it, so an old run does not split from a new one on it."""
+    filled = {}
+    for group in ("robot", "perturbation", "dynamics"):
+        node = cfg.get(group)
+        try:
+            filled[group] = OmegaConf.merge(group_option(group, node.name), node)
+        except (AttributeError, ValueError, OmegaConfBaseException):
+            continue  # no such node, or an option since renamed or changed: as it was written
+    return with_groups(cfg, **filled)
+
+
 def load_run(path: Path, ignore: Iterable[str] = ()) -> RunFolder:
     """The :class:`RunFolder` at ``path`` (``ignore``: further keys left out of ``flat``)."""
-    cfg = effective_config(run_folder_config(path))
+    cfg = with_option_defaults(effective_config(run_folder_config(path)))
     try:
         container = OmegaConf.to_container(cfg, resolve=True)
     except Exception:  # an interpolation this process cannot resolve: compare it as written

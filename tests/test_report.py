@@ -269,6 +269,22 @@ def test_a_named_config_group_stands_for_the_keys_it_determines():
     ]
 
 
+def test_a_key_an_older_run_lacks_takes_its_options_default(tmp_path: Path):
+    """A run saved before ``dynamics.overshoot`` existed groups with one at the default (0),
+    not with one that sets it."""
+    for name, overrides in (("old", ()), ("new", ()), ("set", ("dynamics.overshoot=45",))):
+        cfg = compose_cfg("experiment=smoke", "dynamics=learned", *overrides)
+        if name == "old":
+            cfg = OmegaConf.create(OmegaConf.to_container(cfg))  # as a file holds it
+            del cfg.dynamics["overshoot"]
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+        OmegaConf.save(cfg, tmp_path / name / ".hydra" / "config.yaml")
+    old, new, overshoot = (load_run(tmp_path / n) for n in ("old", "new", "set"))
+    assert old.flat["dynamics.overshoot"] == 0
+    assert splitting_keys([old.flat, new.flat]) == []
+    assert splitting_keys([old.flat, new.flat, overshoot.flat]) == ["dynamics.overshoot"]
+
+
 def group_names(tmp_path: Path, runs: dict[str, tuple[str, ...]], evaluated: dict) -> set:
     """The group names of run folders composed from ``runs[name]`` overrides (configs only),
     each evaluated under the conditions ``evaluated[name]``."""
