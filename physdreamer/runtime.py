@@ -18,9 +18,12 @@ class GracefulStop:
     """SIGTERM/SIGINT turned into a flag (``requested``), so a loop can checkpoint and exit;
     ``install()``/``restore()`` or a context manager.
 
-    A second signal while stopping restores the default behaviour (a hard interrupt). After
-    checkpointing, :meth:`exit_if_requested` exits with ``128 + signal`` (143 for SIGTERM), the
-    shell's convention, so a scheduler can tell a stopped run from a finished one."""
+    A SIGINT while stopping restores the default behaviour (a hard interrupt: a second Ctrl-C).
+    A repeated SIGTERM is ignored: the same stop often arrives twice, from a parent and through
+    the process group (``timeout ... make run``), and a scheduler that will not wait sends
+    SIGKILL. After checkpointing, :meth:`exit_if_requested` exits with ``128 + signal`` (143
+    for SIGTERM), the shell's convention, so a scheduler can tell a stopped run from a finished
+    one."""
 
     def __init__(self) -> None:
         self.requested = False
@@ -29,6 +32,8 @@ class GracefulStop:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.requested:
+            if signum == signal.SIGTERM:
+                return  # the same stop delivered again: still checkpointing
             signal.signal(signum, self._previous.get(signum, signal.SIG_DFL))
             raise KeyboardInterrupt
         self.requested, self.signum = True, signum

@@ -32,6 +32,7 @@ from physdreamer.checkpoint import (
 from physdreamer.data import make_replay, reopen_replay, save_replay
 from physdreamer.logging import FIELDS, MetricsLogger, read_metrics
 from physdreamer.plots import learning_curves
+from physdreamer.runtime import GracefulStop
 from physdreamer.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,6 +162,17 @@ def test_validate_rejects_out_of_range_and_non_finite_values(override: str, key:
 def test_simulator_rejects_non_finite_and_unstable_arguments(kwargs: dict, message: str):
     with pytest.raises(ValueError, match=message):
         ShoreFollowingEnv(n_beams=16, lake="evaluation", **kwargs)
+
+
+def test_a_repeated_sigterm_keeps_stopping_gracefully_and_sigint_interrupts():
+    """``timeout make run`` delivers SIGTERM twice (to make's group and through make): the
+    second must not cut the checkpoint short; a second Ctrl-C still does."""
+    with GracefulStop() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.requested and stop.signum == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
 
 
 def test_metrics_header_is_on_disk_at_creation(tmp_path: Path):
