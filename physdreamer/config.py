@@ -510,11 +510,12 @@ def validate(cfg: DictConfig) -> None:
             f"dynamics.overshoot={overshoot} trains a learned dynamics slot; "
             f"dynamics={cfg.dynamics.name} with agent={cfg.agent.name} has none to train"
         )
-    if overshoot > min(cfg.train.seq_len, cfg.pretrain.seq_len):
-        raise ValueError(
-            f"dynamics.overshoot={overshoot} does not fit in a slice of train.seq_len="
-            f"{cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len} steps"
-        )
+    _check_overshoot_fits(
+        "dynamics.overshoot",
+        overshoot,
+        min(cfg.train.seq_len, cfg.pretrain.seq_len),
+        f"train.seq_len={cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len}",
+    )
     _check_pretrained_slot(cfg)
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
@@ -604,6 +605,12 @@ def pretrained_dynamics(cfg: DictConfig) -> DictConfig:
     return OmegaConf.merge(group_option("dynamics", "learned"), overrides)
 
 
+def _check_overshoot_fits(key: str, overshoot: int, steps: int, slices: str) -> None:
+    """An open-loop overshoot of 0 to ``steps``: the rollouts must fit in a replayed slice."""
+    if not 0 <= overshoot <= steps:
+        raise ValueError(f"{key}={overshoot} does not fit in a slice of {slices} steps")
+
+
 def _check_pretrained_slot(cfg: DictConfig) -> None:
     """``dynamics.pretrain`` set only where the run pretrains, and its overshoot fits."""
     if cfg.dynamics.name != "frozen":
@@ -616,11 +623,12 @@ def _check_pretrained_slot(cfg: DictConfig) -> None:
             )
         return
     learned = pretrained_dynamics(cfg)
-    if not 0 <= learned.overshoot <= cfg.pretrain.seq_len:
-        raise ValueError(
-            f"dynamics.pretrain.overshoot={learned.overshoot} must lie in [0, pretrain.seq_len="
-            f"{cfg.pretrain.seq_len}]"
-        )
+    _check_overshoot_fits(
+        "dynamics.pretrain.overshoot",
+        learned.overshoot,
+        cfg.pretrain.seq_len,
+        f"pretrain.seq_len={cfg.pretrain.seq_len}",
+    )
     check_target_kwargs(learned.model, "dynamics.pretrain.model")
 
 

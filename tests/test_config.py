@@ -125,7 +125,7 @@ def test_pretrained_slot_settings_apply_where_the_run_pretrains_only(tmp_path):
     for overrides, message in (
         (("dynamics=frozen", f"dynamics.checkpoint={checkpoint}", "dynamics.pretrain.overshoot=9"),
          "already trained"),
-        ((*frozen, "dynamics.pretrain.overshoot=51"), r"must lie in \[0, pretrain.seq_len=50\]"),
+        ((*frozen, "dynamics.pretrain.overshoot=51"), "=51 does not fit .*pretrain.seq_len=50"),
         ((*frozen, "+dynamics.pretrain.model.depth=2"), "dynamics.pretrain.model.*depth"),
     ):
         with pytest.raises(ValueError, match=message):
