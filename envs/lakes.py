@@ -63,14 +63,23 @@ class Lake:
         inside = _points_in_polygon(points.reshape(-1, 2), self.shore)
         return bool(inside[0]) if points.ndim == 1 else inside
 
-    def spawn_pose(self, rng: np.random.Generator, lateral: float) -> tuple[float, float, float]:
-        """(x, y, yaw) on the follow line at a uniformly random arc position.
+    @cached_property
+    def sharpest_turn_arc(self) -> float:
+        """Arc position (m along the follow line) where it turns most (the evaluation lake's
+        hairpin)."""
+        return float(self._follow_arc[sharpest_turn_index(self.follow_line)])
+
+    def spawn_pose(
+        self, rng: np.random.Generator, lateral: float, arc: float | None = None
+    ) -> tuple[float, float, float]:
+        """(x, y, yaw) on the follow line at arc position ``arc`` (m, wrapped to one lap;
+        None: uniformly random).
 
         The pose is shifted ``lateral`` m along the line's left normal (positive = toward the
         lake interior, away from the shore) and heads along the line, so the shore is on the
         robot's right.
         """
-        arc = rng.uniform(0.0, self.follow_length)
+        arc = rng.uniform(0.0, self.follow_length) if arc is None else arc % self.follow_length
         k = int(np.searchsorted(self._follow_arc, arc, side="right")) - 1
         start = self.follow_line[k]
         edge = self.follow_line[(k + 1) % len(self.follow_line)] - start
@@ -79,6 +88,15 @@ class Lake:
         point = start + (arc - self._follow_arc[k]) / length * edge
         point = point + lateral * np.array([-direction[1], direction[0]])
         return float(point[0]), float(point[1]), float(np.arctan2(direction[1], direction[0]))
+
+
+def sharpest_turn_index(line: np.ndarray, window: int = 10) -> int:
+    """The vertex of a closed polyline ``[K, 2]`` where its heading turns most within
+    ``window`` vertices."""
+    heading = np.unwrap(np.arctan2(*np.diff(np.vstack([line, line[:1]]), axis=0).T[::-1]))
+    turn = np.abs(np.roll(heading, -window) - heading)
+    turn[-window:] = 0.0
+    return (int(np.argmax(turn)) + window // 2) % len(line)
 
 
 # --- polygon geometry ---------------------------------------------------------------------

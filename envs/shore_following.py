@@ -71,7 +71,9 @@ class ShoreFollowingEnv(gym.Env):
     ``random_lake(lake_seed)`` when ``lake_seed`` is given), "evaluation" (the hairpin lake),
     "held_out" (``held_out_lake(lake_seed or 0)``), or a ``Lake``. Perturbations act on the Heron;
     for the Husky ``damping_scale`` scales its velocity lag. ``current_direction`` (rad, world
-    frame) None draws it per episode. Spawn on the follow line, uniform ±``spawn_lateral`` m.
+    frame) None draws it per episode. Spawn on the follow line, uniform ±``spawn_lateral`` m,
+    at a uniformly random arc position, or ``spawn_before_turn`` m of line before the lake's
+    sharpest turn (e.g. the evaluation lake's hairpin).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -91,6 +93,7 @@ class ShoreFollowingEnv(gym.Env):
         laser_noise: float = 0.0,
         laser_dropout: float = 0.0,
         spawn_lateral: float = 3.0,
+        spawn_before_turn: float | None = None,
         render_mode: str | None = None,
     ) -> None:
         _require(robot in ROBOTS, "robot", f"one of {sorted(ROBOTS)}", robot)
@@ -109,6 +112,8 @@ class ShoreFollowingEnv(gym.Env):
                  "current_direction", "None or a finite angle in rad", current_direction)
         _require(math.isfinite(spawn_lateral) and spawn_lateral >= 0, "spawn_lateral",
                  "finite and >= 0", spawn_lateral)
+        _require(spawn_before_turn is None or math.isfinite(spawn_before_turn),
+                 "spawn_before_turn", "None or a finite distance in m", spawn_before_turn)
         _require(render_mode in (None, *self.metadata["render_modes"]), "render_mode",
                  f"None or one of {self.metadata['render_modes']}", render_mode)
         self.perturbation = Perturbation(
@@ -125,6 +130,7 @@ class ShoreFollowingEnv(gym.Env):
         self.target_distance = float(target_distance)
         self.target_speed = float(target_speed or self.params.target_speed)
         self.spawn_lateral = float(spawn_lateral)
+        self.spawn_before_turn = spawn_before_turn
         self.render_mode = render_mode
         self.observation_space = gym.spaces.Dict(
             laser=gym.spaces.Box(0.0, LASER_MAX_RANGE, (n_beams,), np.float32),
@@ -180,7 +186,11 @@ class ShoreFollowingEnv(gym.Env):
             [p.current_speed * math.cos(direction), p.current_speed * math.sin(direction)],
             dtype=np.float32,
         )
-        pose = lake.spawn_pose(rng, float(rng.uniform(-self.spawn_lateral, self.spawn_lateral)))
+        lateral = float(rng.uniform(-self.spawn_lateral, self.spawn_lateral))
+        arc = None
+        if self.spawn_before_turn is not None:
+            arc = lake.sharpest_turn_arc - self.spawn_before_turn
+        pose = lake.spawn_pose(rng, lateral, arc)
         self.robot = make_robot(
             self.robot_name, lake.segments, pose, p.damping_scale, tuple(self.current.tolist())
         )

@@ -9,6 +9,9 @@ done, so rerunning the command continues it::
     transfer_frozen/   offline transfer with that frozen dynamics model
     direct/            the source run's agent applied unchanged to the target robot
 
+and, last, each compared agent's episode through the evaluation lake's hairpin (Fig. 5c,
+``eval/hairpin.npz`` in its folder).
+
 The offline transfers make as many updates as the online run did (the paper's comparison), so
 ``transfer.updates`` is not used here. A training step continues its checkpoint; a killed
 pretraining or transfer step starts again. ``mode=report`` over the folder (or over the
@@ -28,6 +31,7 @@ from physdreamer.conditions import (
     evaluate_condition,
     evaluation_done,
     evaluation_settings,
+    run_agent,
     trained_agent,
 )
 from physdreamer.config import (
@@ -38,7 +42,7 @@ from physdreamer.config import (
     with_groups,
 )
 from physdreamer.pretrain import pretrain_once
-from physdreamer.train import Run, train, training_finished
+from physdreamer.train import Run, run_evaluation, train, training_finished
 from physdreamer.transfer import transfer
 
 NO_TRANSFER = OmegaConf.structured(TransferConf(name="none", source_run=None))
@@ -110,6 +114,23 @@ def direct_step(cfg: DictConfig, source: Path, folder: Path) -> Path:
     return folder
 
 
+def hairpin_step(cfg: DictConfig, folder: Path) -> None:
+    """Fig. 5c's path of ``folder``'s agent: one episode on the evaluation lake, spawned
+    ``transfer_comparison.hairpin_lead`` m of follow line before its sharpest turn, as
+    ``eval/hairpin.npz``; skipped when there."""
+    run = Run(folder)
+    if (run.evals / "hairpin.npz").is_file():
+        _say(f"{folder}: hairpin episode there, skipped")
+        return
+    run_cfg, agent = run_agent(folder)
+    once = OmegaConf.merge(run_cfg.eval, {"episodes": 1, "lake": "evaluation"})
+    lead = cfg.transfer_comparison.hairpin_lead
+    run_evaluation(
+        with_groups(run_cfg, eval=once), agent, run, "hairpin", cfg.seed, spawn_before_turn=lead
+    )
+    _say(f"{folder}: hairpin episode, spawned {lead} m before the turn")
+
+
 def transfer_comparison(cfg: DictConfig, run_dir: str | Path) -> Path:
     """Every step of the comparison in ``run_dir`` (module docstring); returns the folder."""
     root = Path(run_dir)
@@ -132,7 +153,13 @@ def transfer_comparison(cfg: DictConfig, run_dir: str | Path) -> Path:
             frozen = pretrain_once(trained, root / "dynamics")
         slot = OmegaConf.merge(group_option("dynamics", "frozen"), {"checkpoint": str(frozen)})
         transfer_step(with_groups(offline, dynamics=slot), root / "transfer_frozen")
+    compared = [online, root / f"transfer_{cfg.dynamics.name}"]
+    if frozen:
+        compared.append(root / "transfer_frozen")
     if cfg.transfer_comparison.direct:
-        direct_step(cfg, source, root / "direct")
+        compared.append(direct_step(cfg, source, root / "direct"))
+    if cfg.transfer_comparison.hairpin_lead is not None:
+        for folder in compared:
+            hairpin_step(cfg, folder)
     _say(f"every step done in {root}")
     return root

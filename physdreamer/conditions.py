@@ -15,10 +15,11 @@ from torch import nn
 
 from physdreamer.build import build_agent, checkpoint_meta
 from physdreamer.checkpoint import load_checkpoint
-from physdreamer.config import condition, condition_name, with_groups
+from physdreamer.config import condition, condition_name, run_folder_config, with_groups
 from physdreamer.plots import reward_boxplot, trajectories
 from physdreamer.report import SETTINGS_SUFFIX
 from physdreamer.train import Run, run_evaluation
+from physdreamer.transfer import target_config
 
 
 def trained_agent(run_cfg: DictConfig, checkpoint: Path) -> nn.Module:
@@ -33,6 +34,19 @@ def trained_agent(run_cfg: DictConfig, checkpoint: Path) -> nn.Module:
         restore_rng=False,
     )
     return agent
+
+
+def run_agent(folder: Path) -> tuple[DictConfig, nn.Module]:
+    """A run folder's config (the robot and conditions it acts under) and its trained agent:
+    a transfer run's as :func:`physdreamer.transfer.transfer` built it, and for a folder of
+    ``mode=eval`` of another run (``run_dir``, e.g. Fig. 5's direct/) that run's."""
+    cfg = run_folder_config(folder)
+    agent_cfg, checkpoint = cfg, folder / "checkpoint.pt"
+    if cfg.mode == "transfer":
+        agent_cfg = target_config(cfg, run_folder_config(cfg.transfer.source_run))
+    elif cfg.mode == "eval" and Path(cfg.run_dir).resolve() != folder.resolve():
+        agent_cfg, checkpoint = run_folder_config(cfg.run_dir), Path(cfg.run_dir) / "checkpoint.pt"
+    return cfg, trained_agent(agent_cfg, checkpoint)
 
 
 def evaluation_settings(

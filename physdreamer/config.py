@@ -202,6 +202,9 @@ class TransferComparisonConf:
     # the source run's agent applied unchanged to the target robot (the paper: "completely
     # failed"), evaluated as a run folder of its own
     direct: bool = True
+    # Fig. 5c: each compared agent once more (eval/hairpin.npz), spawned this many m of follow
+    # line before the evaluation lake's sharpest turn, the hairpin; null: no such episode
+    hairpin_lead: float | None = 12.0
 
 
 @dataclass

@@ -69,6 +69,10 @@ def evaluate(
     """Run the protocol; optionally save the per-step arrays as ``.npz``; return the summary."""
     arrays = episode_arrays(rollout_episodes(env, policy, episodes, max_steps))
     if save_to is not None:
-        Path(save_to).parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(save_to, **arrays)
+        save_to = Path(save_to)
+        save_to.parent.mkdir(parents=True, exist_ok=True)
+        partial = save_to.with_name(f".{save_to.name}.tmp")
+        with partial.open("wb") as file:
+            np.savez_compressed(file, **arrays)
+        partial.replace(save_to)  # a killed evaluation leaves no truncated .npz
     return summarize(arrays, min(warmup, max_steps - 1))

@@ -7,8 +7,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from physdreamer.comparison import transfer_comparison
-from physdreamer.conditions import evaluate_condition, evaluate_conditions, trained_agent
-from physdreamer.config import run_folder_config
+from physdreamer.conditions import evaluate_condition, evaluate_conditions, run_agent
 from physdreamer.pretrain import pretrain, with_pretrained_dynamics
 from physdreamer.report import ReportError, write_report
 from physdreamer.train import Run, train, training_finished
@@ -18,10 +17,10 @@ from physdreamer.transfer import transfer
 def evaluate_run(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     """``mode=eval run_dir=...``: the run's agent under this command's ``perturbation`` (any
     option, any value overridden) and ``eval`` settings, written into the run folder by
-    :func:`evaluate_condition`; an evaluation already there is done again."""
+    :func:`evaluate_condition`; an evaluation already there is done again. A transfer run
+    is evaluated with the agent it trained (:func:`physdreamer.conditions.run_agent`)."""
     run = Run(cfg.run_dir)
-    run_cfg = run_folder_config(run.root)
-    agent = trained_agent(run_cfg, run.checkpoint)
+    run_cfg, agent = run_agent(run.root)
     return evaluate_condition(run_cfg, agent, run, cfg.perturbation, cfg.eval, cfg.seed)
 
 

@@ -16,6 +16,7 @@ import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from envs.lakes import sharpest_turn_index  # noqa: E402
 from physdreamer.logging import read_metrics  # noqa: E402
 
 PROPRIO_NAMES = ("forward u [m/s]", "lateral v [m/s]", "angular r [rad/s]")
@@ -110,15 +111,6 @@ def reward_boxplot(
     return _save(fig, path)
 
 
-def sharpest_turn(line: np.ndarray, window: int = 10) -> np.ndarray:
-    """The point of a closed polyline ``[K, 2]`` where it turns most within ``window`` vertices
-    (the hairpin of the evaluation lake)."""
-    heading = np.unwrap(np.arctan2(*np.diff(np.vstack([line, line[:1]]), axis=0).T[::-1]))
-    turn = np.abs(np.roll(heading, -window) - heading)
-    turn[-window:] = 0.0
-    return line[(int(np.argmax(turn)) + window // 2) % len(line)]
-
-
 def draw_trajectories(
     axes,
     runs: Mapping[str, np.ndarray],
@@ -151,7 +143,7 @@ def draw_trajectories(
                 )
         ax.set_aspect("equal")
         ax.set(xlabel="x [m]", ylabel="y [m]")
-    x, y = sharpest_turn(follow_line)
+    x, y = follow_line[sharpest_turn_index(follow_line)]
     axes[1].set_xlim(x - zoom, x + zoom)
     axes[1].set_ylim(y - zoom, y + zoom)
     axes[1].set_title("sharpest turn")

@@ -525,12 +525,25 @@ def robustness_figure(
     return robustness_boxplot({c: steps[c] for c in order_conditions(steps)}, path)
 
 
+def with_hairpin(evaluation: Evaluation) -> np.ndarray:
+    """The evaluation's paths ``[episodes, T, 3]`` and, where its run has one, the episode
+    through the hairpin (``eval/hairpin.npz`` of ``mode=transfer_comparison``) after them."""
+    hairpin = evaluation.run.path / "eval" / "hairpin.npz"
+    if not hairpin.is_file():
+        return evaluation.pose
+    with np.load(hairpin) as npz:
+        extra = npz["pose"]
+    steps = min(extra.shape[1], evaluation.pose.shape[1])
+    return np.concatenate([evaluation.pose[:, :steps], extra[:, :steps]])
+
+
 def transfer_comparison(
     evaluations: list[Evaluation], groups: Mapping[Path, Group], path: Path
 ) -> Path | None:
     """Fig. 5, when there are transfer runs: their groups and every other group on the same
     robot and condition, boxes over every seed's steps, and each one's lowest seed's paths on
-    the evaluation lake. None without transfer runs."""
+    the evaluation lake (with its hairpin episode, :func:`with_hairpin`). None without
+    transfer runs."""
     import envs
 
     targets = {(e.run.robot, e.condition) for e in evaluations if e.run.mode == "transfer"}
@@ -547,7 +560,7 @@ def transfer_comparison(
         steps[label] = pooled
         shown = [e for e in members if e.pose is not None and e.lake == "evaluation"]
         if shown:
-            poses[label] = shown[0].pose
+            poses[label] = with_hairpin(shown[0])
     lake = envs.evaluation_lake()
     return transfer_figure(steps, poses, lake.shore, lake.follow_line, path)
 

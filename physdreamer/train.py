@@ -40,20 +40,24 @@ class Run:
         self.plots = self.root / "plots"
 
 
-def evaluation_env(cfg: DictConfig, agent, seed: int):
-    """The evaluation condition: eval lake, no spawn offset, this run's perturbation."""
+def evaluation_env(cfg: DictConfig, agent, seed: int, **overrides):
+    """The evaluation condition: eval lake, no spawn offset, this run's perturbation;
+    ``overrides``: further env kwargs (e.g. ``spawn_before_turn``)."""
     return make_env(
         cfg.robot,
         cfg.perturbation,
         lake=cfg.eval.lake,
         seed=seed,
-        spawn_lateral=0.0,
         transforms=(agent.primer(),),
+        **({"spawn_lateral": 0.0} | overrides),
     )
 
 
-def run_evaluation(cfg: DictConfig, agent, run: Run, tag: str, seed: int) -> dict[str, float]:
-    env = evaluation_env(cfg, agent, seed)
+def run_evaluation(
+    cfg: DictConfig, agent, run: Run, tag: str, seed: int, **overrides
+) -> dict[str, float]:
+    """``cfg.eval``'s protocol on :func:`evaluation_env`, saved as ``eval/<tag>.npz``."""
+    env = evaluation_env(cfg, agent, seed, **overrides)
     with torch_threads(1):
         stats = evaluate(
             env,

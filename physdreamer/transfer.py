@@ -56,24 +56,29 @@ def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
     return source_cfg, agent, source
 
 
-def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
-    """Train robot A's behaviour offline in robot B's environment model; evaluate on A."""
-    run = Run(run_dir)
-    seed_everything(cfg.seed)
-    source_cfg, source_agent, source = load_source(cfg)
-    # robot A's agent: B's architecture (same env-model sizes), A's dynamics slot
-    if cfg.robot.n_beams != source_cfg.robot.n_beams:
-        raise ValueError(
-            f"robot.n_beams={cfg.robot.n_beams} but the source run's laser has "
-            f"{source_cfg.robot.n_beams} beams: the robots must share the sensor"
-        )
-    target_cfg = with_groups(
+def target_config(cfg: DictConfig, source_cfg: DictConfig) -> DictConfig:
+    """Robot A's agent in a transfer run of config ``cfg``: robot B's architecture (the same
+    environment-model sizes, ``source_cfg``'s), A's robot, dynamics slot and conditions."""
+    return with_groups(
         source_cfg,
         robot=cfg.robot,
         dynamics=cfg.dynamics,
         perturbation=cfg.perturbation,
         eval=cfg.eval,
     )
+
+
+def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
+    """Train robot A's behaviour offline in robot B's environment model; evaluate on A."""
+    run = Run(run_dir)
+    seed_everything(cfg.seed)
+    source_cfg, source_agent, source = load_source(cfg)
+    if cfg.robot.n_beams != source_cfg.robot.n_beams:
+        raise ValueError(
+            f"robot.n_beams={cfg.robot.n_beams} but the source run's laser has "
+            f"{source_cfg.robot.n_beams} beams: the robots must share the sensor"
+        )
+    target_cfg = target_config(cfg, source_cfg)
     agent = build_agent(target_cfg).to(resolve_device(cfg.device))
     keep_reward = target_cfg.agent.model.reward_input == "env_and_x"
     copy_environment_model(source_agent, agent, keep_reward)

@@ -113,6 +113,25 @@ def test_spawn_on_the_follow_line_gives_the_full_distance_reward():
     assert info["collision"] == 0.0
 
 
+def test_spawn_before_the_turn_starts_every_episode_there():
+    env = ShoreFollowingEnv(robot="husky", lake="evaluation", spawn_lateral=0.0,
+                            spawn_before_turn=12.0)
+    poses = [env.reset(seed=seed)[1]["pose"] for seed in range(3)]
+    expected = env.lake.spawn_pose(np.random.default_rng(), 0.0, env.lake.sharpest_turn_arc - 12.0)
+    for pose in poses:
+        np.testing.assert_allclose(pose, expected, atol=1e-5)
+    # the scripted controller, started there, rounds the hairpin on the line
+    controller = ShoreFollowingController("husky", env.lidar.angles)
+    obs, _ = env.reset(seed=0)
+    turn = env.lake.spawn_pose(np.random.default_rng(), 0.0, env.lake.sharpest_turn_arc)
+    passes, errors = [], []
+    for _ in range(envs.EPISODE_STEPS):
+        obs, _, _, _, info = env.step(controller.act(obs["laser"], obs["proprio"]))
+        passes.append(math.dist(info["pose"][:2], turn[:2]))
+        errors.append(abs(info["distance"] - env.target_distance))
+    assert min(passes) < 1.5 and max(errors) < 1.5
+
+
 def test_observations_and_infos_have_the_declared_types():
     env = ShoreFollowingEnv(robot="heron", n_beams=128, laser_noise=0.5, proprio_noise=3.0)
     for obs, info in rollout(env, seed=0, steps=20):
@@ -232,6 +251,7 @@ def test_out_of_range_actions_are_clipped():
         (dict(target_distance=-1.0), "target_distance"),
         (dict(target_speed=0.0), "target_speed"),
         (dict(spawn_lateral=-1.0), "spawn_lateral"),
+        (dict(spawn_before_turn=math.nan), "spawn_before_turn"),
         (dict(render_mode="human"), "render_mode"),
     ],
 )

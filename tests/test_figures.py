@@ -6,6 +6,7 @@ application, all in one folder that ``mode=report`` draws)."""
 from __future__ import annotations
 
 import csv
+import math
 import os
 import shutil
 import signal
@@ -14,10 +15,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from envs.lakes import evaluation_lake
 from physdreamer.checkpoint import read_checkpoint
 from physdreamer.config import condition, condition_name, validate
 from physdreamer.logging import read_metrics
@@ -258,6 +261,13 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
     assert (direct.robot.name, direct.dynamics.model.robot) == ("husky", "heron")
     assert (root / "direct" / "eval" / "eval_nominal.npz").is_file()
     assert "every step done" in output
+    # Fig. 5c: each compared agent once more, from 12 m of line before the hairpin
+    lake = evaluation_lake()
+    start = lake.spawn_pose(np.random.default_rng(), 0.0, lake.sharpest_turn_arc - 12.0)
+    for step in ("online", "transfer_analytic", "transfer_frozen", "direct"):
+        with np.load(root / step / "eval" / "hairpin.npz") as hairpin:
+            assert hairpin["pose"].shape == (1, 60, 3)
+            assert math.dist(hairpin["pose"][0, 0, :2], start[:2]) < 0.5
     # one group per step on the husky, the heron source besides
     table = rows(folder / "results.csv")
     groups = {r["group"] for r in table}
@@ -279,6 +289,7 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
         assert f"{root / step}: transfer done, skipped" in again
     assert f"{root / 'dynamics' / 'dynamics.pt'}: pretrained, skipped" in again
     assert f"{root / 'direct'}: evaluated, skipped" in again
+    assert again.count("hairpin episode there, skipped") == 4
     after = stamps(root, "checkpoint.pt") | stamps(root, "*.npz") | stamps(root, "dynamics.pt")
     assert after == before
     (folder / "fig5_transfer.png").unlink()

@@ -100,6 +100,20 @@ def test_evaluation_lake_has_a_followable_hairpin():
     assert (3.0 / np.maximum(turn, 1e-12)).min() >= 3.0
 
 
+def test_sharpest_turn_of_the_evaluation_lake_is_its_hairpin():
+    lake = evaluation_lake()
+    heading, arc = headings(lake.follow_line)
+    at = lake.sharpest_turn_arc
+    near = np.abs(arc - at) <= 10.0
+    # within 10 m either side of it the line turns clockwise, around the tip, by more than 90°
+    assert np.degrees(heading[near].max() - heading[near].min()) > 90.0
+    assert np.degrees(heading[near][0] - heading[near][-1]) > 90.0
+    rng = np.random.default_rng(0)
+    x, y, _ = lake.spawn_pose(rng, 0.0, at)
+    assert (x, y) == pytest.approx(lake.spawn_pose(rng, 0.0, at + lake.follow_length)[:2])
+    assert distance_to_shore(np.array([[x, y]]), lake.shore)[0] == pytest.approx(10.0, abs=0.5)
+
+
 def test_follow_line_of_a_circle_is_the_inner_circle():
     line = follow_line(circle(40.0, 251), 10.0)
     np.testing.assert_allclose(np.hypot(*line.T), 40.0 - 10.0 / np.cos(np.pi / 251), rtol=1e-12)
