@@ -500,6 +500,53 @@ def results_markdown(
     return "\n".join(lines) + "\n"
 
 
+HAIRPIN = "eval/hairpin.npz"  # a run's episode through the hairpin (mode=transfer_comparison)
+
+
+def hairpin_stats(path: Path, target_distance: float = 10.0) -> dict[str, float]:
+    """Of a hairpin episode, every step: mean r_distance and r_velocity, mean and max error
+    |distance - target|, the nearest the robot came to the shore and the collision steps."""
+    with np.load(path) as npz:
+        distance = npz["distance"]
+        return {
+            "r_d": float(npz["reward_distance"].mean()),
+            "r_v": float(npz["reward_velocity"].mean()),
+            "mean error": float(np.abs(distance - target_distance).mean()),
+            "max error": float(np.abs(distance - target_distance).max()),
+            "nearest shore": float(distance.min()),
+            "collisions": float(npz["collision"].sum()),
+        }
+
+
+def hairpin_markdown(runs: list[RunFolder], groups: Mapping[Path, Group]) -> str:
+    """A table of the runs' hairpin episodes (:func:`hairpin_stats`), a row per group: median
+    over its seeds; empty when no run has one."""
+    by_group: dict[str, list[dict[str, float]]] = defaultdict(list)
+    for run in sorted(runs, key=lambda r: (r.seed, str(r.path))):
+        if run.path in groups and (run.path / HAIRPIN).is_file():
+            by_group[groups[run.path].name].append(hairpin_stats(run.path / HAIRPIN))
+    if not by_group:
+        return ""
+    columns = list(next(iter(by_group.values()))[0])
+    lines = [
+        "",
+        "## Hairpin episodes (Fig. 5c)",
+        "",
+        "One episode per run from the line before the evaluation lake's sharpest turn, every "
+        "step; median over seeds; error = |distance to the shore - 10 m|, in m.",
+        "",
+        "| group | " + " | ".join(columns) + " | n |",
+        "|---|" + "---|" * (len(columns) + 1),
+    ]
+    for name in sorted(by_group):
+        rows = by_group[name]
+        medians = [float(np.median([r[c] for r in rows])) for c in columns]
+        lines.append(
+            f"| {name} | " + " | ".join(f"{m:.2f}" for m in medians) + f" | {len(rows)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 # ---------------------------------------------------------------- figures
 
 
@@ -528,7 +575,7 @@ def robustness_figure(
 def with_hairpin(evaluation: Evaluation) -> np.ndarray:
     """The evaluation's paths ``[episodes, T, 3]`` and, where its run has one, the episode
     through the hairpin (``eval/hairpin.npz`` of ``mode=transfer_comparison``) after them."""
-    hairpin = evaluation.run.path / "eval" / "hairpin.npz"
+    hairpin = evaluation.run.path / HAIRPIN
     if not hairpin.is_file():
         return evaluation.pose
     with np.load(hairpin) as npz:
@@ -670,7 +717,9 @@ def write_report(report: DictConfig) -> Path:
                 "run folders (same config): counted as separate samples"
             )
     written = [write_csv(root / "results.csv", result_rows(evaluations, groups, root))]
-    table = results_markdown(evaluations, groups, labels, root)
+    table = results_markdown(evaluations, groups, labels, root) + hairpin_markdown(
+        evaluated, groups
+    )
     (root / "results.md").write_text(table)
     print(table)
     written += [

@@ -295,6 +295,8 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
     (folder / "fig5_transfer.png").unlink()
     launch("mode=report", f"report.dir={folder}", *SMALL, f"hydra.run.dir={tmp_path}/report")
     assert (folder / "fig5_transfer.png").is_file()
+    hairpins = (folder / "results.md").read_text().split("## Hairpin episodes")[1]
+    assert sum(line.startswith("| physdreamer[") for line in hairpins.splitlines()) == 4
 
 
 @pytest.mark.slow
