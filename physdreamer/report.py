@@ -20,7 +20,8 @@ also evaluated under others), split them into *groups* named by the agent and th
 e.g. ``physdreamer[dynamics=analytic,agent.model.laser_input=both]``. A config group's other keys
 that its ``name`` determines (``dynamics.model.*`` once ``dynamics`` differs) are left out.
 
-Written into the folder: ``results.csv``, ``results.md`` (also printed), ``fig4_robustness.png``,
+Written into the folder: ``results.csv``, ``results.md`` (also printed; with a table of the
+runs' hairpin episodes, ``eval/hairpin.npz``, where there are any), ``fig4_robustness.png``,
 ``fig5_transfer.png`` (transfer runs only), ``fig2_prediction.png`` and ``fig2_prediction.csv``
 (runs with a dynamics slot; ``report.prediction=false`` skips them).
 """
