@@ -50,6 +50,7 @@ from physdreamer.prediction import (
     prediction_errors,
     trained_dynamics,
 )
+from physdreamer.transfer import target_config
 
 #: config keys (a prefix covers its subtree) that never split runs into groups
 BOOKKEEPING = (
@@ -200,8 +201,8 @@ def effective_config(cfg: DictConfig) -> DictConfig:
         source = run_folder_config(cfg.transfer.source_run)
     except FileNotFoundError:
         return cfg
-    own = {k: cfg[k] for k in ("robot", "dynamics", "perturbation", "eval", "transfer")}
-    return with_groups(source, **own, mode=cfg.mode, seed=cfg.seed)
+    own = target_config(cfg, source)
+    return with_groups(own, transfer=cfg.transfer, mode=cfg.mode, seed=cfg.seed)
 
 
 def with_option_defaults(cfg: DictConfig) -> DictConfig:
