@@ -1,0 +1,7 @@
+- seed=0
+- threads=1
+- progress=false
+- dynamics=frozen
+- dynamics.checkpoint=pretrain
+- dynamics.pretrain.overshoot=45
+- dynamics.pretrain.model.proprio_std=0.3
