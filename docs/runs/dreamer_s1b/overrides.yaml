@@ -1,0 +1,4 @@
+- agent=dreamer
+- seed=1
+- threads=1
+- progress=false
