@@ -42,6 +42,7 @@ from physdreamer.config import (
     with_groups,
 )
 from physdreamer.pretrain import pretrain_once
+from physdreamer.report import SETTINGS_SUFFIX
 from physdreamer.train import Run, run_evaluation, train, training_finished
 from physdreamer.transfer import transfer
 
@@ -117,17 +118,21 @@ def direct_step(cfg: DictConfig, source: Path, folder: Path) -> Path:
 def hairpin_step(cfg: DictConfig, folder: Path) -> None:
     """Fig. 5c's path of ``folder``'s agent: one episode on the evaluation lake, spawned
     ``transfer_comparison.hairpin_lead`` m of follow line before its sharpest turn, as
-    ``eval/hairpin.npz``; skipped when there."""
+    ``eval/hairpin.npz`` (its lead in ``hairpin.settings.yaml``, written last); skipped when
+    there with the same lead."""
     run = Run(folder)
-    if (run.evals / "hairpin.npz").is_file():
+    lead = float(cfg.transfer_comparison.hairpin_lead)
+    settings = run.evals / f"hairpin{SETTINGS_SUFFIX}"
+    if settings.is_file() and OmegaConf.load(settings).get("lead") == lead:
         _say(f"{folder}: hairpin episode there, skipped")
         return
+    settings.unlink(missing_ok=True)
     run_cfg, agent = run_agent(folder)
     once = OmegaConf.merge(run_cfg.eval, {"episodes": 1, "lake": "evaluation"})
-    lead = cfg.transfer_comparison.hairpin_lead
     run_evaluation(
         with_groups(run_cfg, eval=once), agent, run, "hairpin", cfg.seed, spawn_before_turn=lead
     )
+    OmegaConf.save(OmegaConf.create({"lead": lead}), settings)
     _say(f"{folder}: hairpin episode, spawned {lead} m before the turn")
 
 

@@ -505,17 +505,17 @@ def results_markdown(
 HAIRPIN = "eval/hairpin.npz"  # a run's episode through the hairpin (mode=transfer_comparison)
 
 
-def hairpin_stats(path: Path, target_distance: float = 10.0) -> dict[str, float]:
+def hairpin_stats(path: Path) -> dict[str, float]:
     """Of a hairpin episode, every step: mean r_distance and r_velocity, mean and max error
-    |distance - target|, the nearest the robot came to the shore and the collision steps."""
+    |distance - target| (``distance_error``), the nearest the robot came to the shore and the
+    collision steps."""
     with np.load(path) as npz:
-        distance = npz["distance"]
         return {
             "r_d": float(npz["reward_distance"].mean()),
             "r_v": float(npz["reward_velocity"].mean()),
-            "mean error": float(np.abs(distance - target_distance).mean()),
-            "max error": float(np.abs(distance - target_distance).max()),
-            "nearest shore": float(distance.min()),
+            "mean error": float(npz["distance_error"].mean()),
+            "max error": float(npz["distance_error"].max()),
+            "nearest shore": float(npz["distance"].min()),
             "collisions": float(npz["collision"].sum()),
         }
 

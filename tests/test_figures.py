@@ -292,6 +292,10 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
     assert again.count("hairpin episode there, skipped") == 4
     after = stamps(root, "checkpoint.pt") | stamps(root, "*.npz") | stamps(root, "dynamics.pt")
     assert after == before
+    # another lead: the hairpin episodes alone are done again
+    moved = launch(*args, "transfer_comparison.hairpin_lead=8")
+    assert moved.count("hairpin episode, spawned 8.0 m before the turn") == 4
+    assert f"{root / 'online'}: training finished, skipped" in moved
     (folder / "fig5_transfer.png").unlink()
     launch("mode=report", f"report.dir={folder}", *SMALL, f"hydra.run.dir={tmp_path}/report")
     assert (folder / "fig5_transfer.png").is_file()
