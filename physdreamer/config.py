@@ -600,6 +600,18 @@ def _set_values(node: Any) -> dict:
     return out
 
 
+def _changed_values(values: dict, defaults: dict, prefix: str = "") -> list[str]:
+    """The dotted keys of ``values`` whose value differs from ``defaults`` (or is not in it)."""
+    out = []
+    for key, value in values.items():
+        default = defaults.get(key) if isinstance(defaults, dict) else None
+        if isinstance(value, dict):
+            out += _changed_values(value, default or {}, f"{prefix}{key}.")
+        elif value != default:
+            out.append(f"{prefix}{key}={value}")
+    return out
+
+
 def pretrained_dynamics(cfg: DictConfig) -> DictConfig:
     """The learned slot a training run pretrains for its frozen slot (or a transfer comparison
     for the target robot): ``conf/dynamics/learned.yaml`` with the values ``dynamics.pretrain``
@@ -615,14 +627,20 @@ def _check_overshoot_fits(key: str, overshoot: int, steps: int, slices: str) -> 
 
 
 def _check_pretrained_slot(cfg: DictConfig) -> None:
-    """``dynamics.pretrain`` set only where the run pretrains, and its overshoot fits."""
+    """``dynamics.pretrain`` changed from the frozen option's values only where the run
+    pretrains, and its overshoot fits."""
     if cfg.dynamics.name != "frozen":
         return
     if not pretrains_dynamics(cfg):
-        if _set_values(cfg.dynamics.get("pretrain") or {}):
+        changed = _changed_values(
+            _set_values(cfg.dynamics.get("pretrain") or {}),
+            _set_values(group_option("dynamics", "frozen").pretrain),
+        )
+        if changed:
             raise ValueError(
-                "dynamics.pretrain.* sets the slot a run pretrains (dynamics.checkpoint="
-                f"{PRETRAIN}); dynamics.checkpoint={cfg.dynamics.checkpoint} is already trained"
+                f"dynamics.pretrain.{changed[0]} sets the slot a run pretrains (dynamics."
+                f"checkpoint={PRETRAIN}); dynamics.checkpoint={cfg.dynamics.checkpoint} is "
+                "already trained"
             )
         return
     learned = pretrained_dynamics(cfg)

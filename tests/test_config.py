@@ -112,19 +112,24 @@ def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit()
 
 
 def test_pretrained_slot_settings_apply_where_the_run_pretrains_only(tmp_path):
-    """``dynamics.pretrain.*`` sets the learned slot a frozen run pretrains; null keeps
-    learned.yaml's value; with a trained checkpoint, or too long an overshoot, it is refused."""
+    """``dynamics.pretrain.*`` sets the learned slot a frozen run pretrains (by default open
+    loop, overshoot 45); null keeps learned.yaml's value; a change from the frozen option's
+    values with a trained checkpoint, or too long an overshoot, is refused."""
     frozen = ("dynamics=frozen", "dynamics.checkpoint=pretrain")
-    cfg = compose_cfg(*frozen, "dynamics.pretrain.model.proprio_std=0.3")
+    learned = schema.pretrained_dynamics(compose_cfg(*frozen))
+    assert learned.overshoot == 45 and learned.model.proprio_std == 0.3
+    cfg = compose_cfg(*frozen, "dynamics.pretrain.overshoot=null")
     schema.validate(cfg)
     learned = schema.pretrained_dynamics(cfg)
     assert learned.model.proprio_std == 0.3 and learned.overshoot == 0
     assert learned.model._target_.endswith("LearnedDynamics") and learned.model.deter == 50
     checkpoint = tmp_path / "dynamics.pt"
     checkpoint.touch()
+    trained = ("dynamics=frozen", f"dynamics.checkpoint={checkpoint}")
+    schema.validate(compose_cfg(*trained))
+    schema.validate(compose_cfg(*trained, "dynamics.pretrain.overshoot=null"))
     for overrides, message in (
-        (("dynamics=frozen", f"dynamics.checkpoint={checkpoint}", "dynamics.pretrain.overshoot=9"),
-         "already trained"),
+        ((*trained, "dynamics.pretrain.overshoot=9"), "pretrain.overshoot=9 .* already trained"),
         ((*frozen, "dynamics.pretrain.overshoot=51"), "=51 does not fit .*pretrain.seq_len=50"),
         ((*frozen, "+dynamics.pretrain.model.depth=2"), "dynamics.pretrain.model.*depth"),
     ):

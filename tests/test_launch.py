@@ -195,13 +195,13 @@ def test_bad_config_exits_non_zero_naming_the_problem(tmp_path, args, message):
 
 
 def test_frozen_slot_pretrained_in_the_training_run(tmp_path: Path):
-    """``dynamics.checkpoint=pretrain``: the run pretrains its slot in ``dynamics/`` first and
-    logs the pretraining's wall time; ``resume=`` alone (of a run on another slot than the
-    default's) takes the run's slot and does not pretrain again; ``mode=eval`` rebuilds it."""
+    """``dynamics.checkpoint=pretrain``: the run pretrains its slot in ``dynamics/`` first
+    (open loop, frozen.yaml's ``pretrain``) and logs the pretraining's wall time; ``resume=``
+    alone (of a run on another slot than the default's) takes the run's slot and does not
+    pretrain again; ``mode=eval`` rebuilds it."""
     run = tmp_path / "run"
     args = ("experiment=smoke", "dynamics=frozen", "dynamics.checkpoint=pretrain")
-    slot = ("dynamics.pretrain.overshoot=3", "dynamics.pretrain.model.proprio_std=0.3")
-    first = ok(launch(*args, *slot, "train.env_steps=500", f"hydra.run.dir={run}"))
+    first = ok(launch(*args, "train.env_steps=500", f"hydra.run.dir={run}"))
     dyn = run / "dynamics" / "dynamics.pt"
     assert dyn.is_file() and "pretraining the heron's dynamics" in first.stdout
     metrics = metric_values(run / "dynamics")

@@ -31,6 +31,6 @@ pretrain:
   env_steps: 500
   updates: 5
   batch_size: 4
-  seq_len: 10
+  seq_len: 50         # 5 observed + the frozen slot's 45-step pretraining overshoot
 transfer:
   updates: 5
