@@ -225,11 +225,13 @@ def pretrain_dynamics(
     progress: bool = True,
     kl: KLOptions | None = None,
     overshoot: int = 0,
+    on_update: Callable[[int], None] | None = None,
 ) -> list[dict[str, float]]:
     """Train ``dynamics`` alone for ``steps`` updates on slices drawn from ``sample()`` (replay of
     any policy's data), its KL formed by ``kl`` (default: 1.5 free nats on the batch mean) and
     ``overshoot`` steps of open-loop reconstruction (:class:`DynamicsLoss`); returns each
-    step's ``loss_dyn_kl`` / ``loss_dyn_reco`` / ``kl_dyn`` (and ``loss_dyn_overshoot``)."""
+    step's ``loss_dyn_kl`` / ``loss_dyn_reco`` / ``kl_dyn`` (and ``loss_dyn_overshoot``).
+    ``on_update(n)`` is called after the n-th update (1-based)."""
     if not dynamics.trainable:
         raise ValueError("pretrain_dynamics needs a trainable (learned, not frozen) dynamics model")
     loss = DynamicsLoss(dynamics, kl=kl, overshoot=overshoot)
@@ -241,6 +243,8 @@ def pretrain_dynamics(
         losses = loss(sample())
         clipped_step(optimizer, params, _sum_losses(losses), grad_clip)
         history.append(losses.detach())
+        if on_update is not None:
+            on_update(step + 1)
         if progress and step % 100 == 0:
             bar.set_postfix(loss=float(_sum_losses(losses)))
     if not history:

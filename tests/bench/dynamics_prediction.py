@@ -14,19 +14,23 @@ errs by < 0.01, e.g. the Husky's lateral velocity, always 0).
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from hydra import compose, initialize_config_dir  # noqa: E402
 from hydra.utils import instantiate  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
 
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
 from physdreamer.data import sample_slices  # noqa: E402
@@ -47,6 +51,34 @@ def config(robot: str, policy: str, seed: int, overrides: Sequence[str] = ()):
         ])
 
 
+def pretrained(
+    cfg: DictConfig, kl: KLOptions, train: Any, seed: int, label: str, args: argparse.Namespace
+) -> dict:
+    """``label``'s learned dynamics pretrained from init seed ``seed`` on ``train``; with
+    ``--report-at`` / ``--ema`` also its snapshots and weight averages, each labelled."""
+    torch.manual_seed(seed)
+    dynamics = instantiate(cfg.dynamics.model)
+    averages = {d: AveragedModel(dynamics, multi_avg_fn=get_ema_multi_avg_fn(d)) for d in args.ema}
+    models = {}
+
+    def on_update(n: int) -> None:
+        for average in averages.values():
+            average.update_parameters(dynamics)
+        if n in args.report_at or n == args.updates:
+            name = label + (f", {n} updates" if args.report_at else "")
+            models[name] = copy.deepcopy(dynamics)
+            for decay, average in averages.items():
+                models[f"{name}, EMA {decay}"] = copy.deepcopy(average.module)
+
+    start = time.perf_counter()
+    pretrain_dynamics(dynamics, lambda: sample_slices(train), args.updates, lr=cfg.dynamics.lr,
+                      progress=False, kl=kl, overshoot=cfg.dynamics.overshoot,
+                      on_update=on_update)
+    print(f"[bench] {cfg.robot.name} {label}: {args.updates} updates in "
+          f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+    return models
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--robots", nargs="+", default=["heron", "husky"])
@@ -62,6 +94,11 @@ def main() -> None:
                         help="KL variants: v1, preset, no_free_nats")
     parser.add_argument("--init-seeds", type=int, nargs="+", default=[0],
                         help="torch seeds of the models' initialisation and slice draws")
+    parser.add_argument("--report-at", type=int, nargs="+", default=[],
+                        help="also score each model after these update counts (< --updates)")
+    parser.add_argument("--ema", type=float, nargs="+", default=[],
+                        help="also score an exponential moving average of the weights with "
+                             "these decays (torch.optim.swa_utils), at every scored count")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scratch = Path(tempfile.mkdtemp())
@@ -89,16 +126,8 @@ def main() -> None:
             name = ", ".join([variants[variant][0], *overrides])
             name += f" (seed {seed})" if len(args.init_seeds) > 1 else ""
             kl, cfg = variants[variant][1], config(robot, args.train_policy, 0, overrides)
-            torch.manual_seed(seed)
-            dynamics = instantiate(cfg.dynamics.model)
-            start = time.perf_counter()
-            pretrain_dynamics(dynamics, lambda t=train: sample_slices(t), args.updates,
-                              lr=cfg.dynamics.lr, progress=False,
-                              kl=kl or dynamics_kl(cfg.agent.model),
-                              overshoot=cfg.dynamics.overshoot)
-            print(f"[bench] {robot} {name}: {args.updates} updates in "
-                  f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
-            models[f"learned, {name}"] = dynamics
+            models |= pretrained(cfg, kl or dynamics_kl(cfg.agent.model), train, seed,
+                                 f"learned, {name}", args)
         for name, model in models.items():
             for policy, batch in tests.items():
                 e = prediction_errors(model, batch)
