@@ -1,0 +1,7 @@
+- agent=physdreamer
+- seed=2
+- experiment=fig4_robustness
+- dynamics=analytic_randomised
+- threads=1
+- progress=False
+- report.prediction=False
