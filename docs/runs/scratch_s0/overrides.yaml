@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- train.prefill_policy=random
+- train.prefill_hold=25
