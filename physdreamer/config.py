@@ -171,6 +171,9 @@ class PretrainConf:
     updates: int = 3_000
     batch_size: int = 16
     seq_len: int = 50
+    # decay of an exponential moving average of the weights, saved instead of the last
+    # iterate (0: the last iterate; 0.999 over 9,000 updates: README, Fig. 2)
+    weight_average: float = 0.0
 
 
 @dataclass
@@ -520,6 +523,10 @@ def validate(cfg: DictConfig) -> None:
         f"train.seq_len={cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len}",
     )
     _check_pretrained_slot(cfg)
+    if not 0.0 <= cfg.pretrain.weight_average < 1.0:
+        raise ValueError(
+            f"pretrain.weight_average must be in [0, 1), got {cfg.pretrain.weight_average}"
+        )
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (

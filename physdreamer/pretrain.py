@@ -13,6 +13,8 @@ from pathlib import Path
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from torch import nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 
 from physdreamer.agent import predict_open_loop
@@ -68,6 +70,11 @@ def dynamics_kl(agent: DictConfig) -> KLOptions:
     )
 
 
+def weight_average(model: nn.Module, decay: float) -> AveragedModel | None:
+    """An exponential moving average of ``model``'s weights with ``decay`` (None for 0)."""
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay)) if decay else None
+
+
 def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
     """Collect, fit the learned dynamics, save ``run_dir/dynamics.pt`` and a Fig. 2 plot."""
     if cfg.dynamics.name != "learned":
@@ -80,6 +87,7 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
     p = cfg.pretrain
     replay = collect(cfg, run_dir / "replay", p.env_steps, p.batch_size, p.seq_len)
     dynamics: LearnedDynamics = instantiate(cfg.dynamics.model)
+    average = weight_average(dynamics, p.weight_average)
     history = pretrain_dynamics(
         dynamics,
         lambda: sample_slices(replay),
@@ -89,7 +97,10 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
         progress=cfg.progress is not False,
         kl=dynamics_kl(cfg.agent.model),
         overshoot=cfg.dynamics.overshoot,
+        on_update=None if average is None else lambda _: average.update_parameters(dynamics),
     )
+    if average is not None:
+        dynamics.load_state_dict(average.module.state_dict())
     logger = MetricsLogger(run_dir, cfg)
     wall = {"time/wall_s": int(time.monotonic() - started)}  # what a frozen slot's run adds
     for i, metrics in enumerate(history, start=1):

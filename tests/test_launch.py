@@ -178,6 +178,7 @@ def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path: Path):
     [
         (["robot=hersn"], "Could not find 'robot/hersn'"),
         (["train.batch_size=many"], "train.batch_size"),
+        (["pretrain.weight_average=1.0"], "pretrain.weight_average must be in [0, 1)"),
         (["dynamics=frozen"], "dynamics=frozen needs dynamics.checkpoint"),
         (["mode=transfer", "transfer=heron_to_husky"], "transfer.source_run"),
         (["dynamics=frozen", "dynamics.checkpoint=/nonexistent/dynamics.pt"], "/nonexistent"),

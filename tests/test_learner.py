@@ -12,6 +12,7 @@ from physdreamer.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
 from physdreamer.learner import Learner, pretrain_dynamics
 from physdreamer.losses import DynamicsLoss, KLOptions
+from physdreamer.pretrain import weight_average
 from physdreamer.world_model import observed_sequence, previous_sequence, reset_mask
 
 
@@ -220,3 +221,26 @@ def test_pretrained_dynamics_beats_constant_velocity_fast():
 def test_pretrained_dynamics_beats_constant_velocity(robot, free_nats):
     model, constant = pretrained_errors(robot, env_steps=20_000, updates=1000, free_nats=free_nats)
     assert model <= 0.5 * constant, (model, constant)
+
+
+def test_weight_average_of_the_pretraining_is_the_ema_of_each_updates_weights():
+    """``pretrain.weight_average``: ``on_update`` runs after every update and the average is
+    the exponential moving average of the iterates (the first iterate starts it)."""
+    torch.manual_seed(0)
+    train = collect("heron", 500, seed=0)
+    dynamics = LearnedDynamics(stoch=2, deter=8, hidden=8)
+    average, iterates = weight_average(dynamics, 0.5), []
+
+    def on_update(n: int) -> None:
+        average.update_parameters(dynamics)
+        iterates.append((n, snapshot(dynamics)))
+
+    pretrain_dynamics(dynamics, lambda: slices(train, 4, 10), 4, lr=1e-2, progress=False,
+                      on_update=on_update)
+    assert [n for n, _ in iterates] == [1, 2, 3, 4]
+    expected = iterates[0][1]
+    for _, weights in iterates[1:]:
+        expected = {k: 0.5 * expected[k] + 0.5 * w for k, w in weights.items()}
+    for name, value in average.module.state_dict().items():
+        torch.testing.assert_close(value, expected[name])
+    assert changed(dynamics, expected) and weight_average(dynamics, 0.0) is None

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -38,7 +37,7 @@ from physdreamer.dynamics.analytic import analytic_dynamics  # noqa: E402
 from physdreamer.learner import pretrain_dynamics  # noqa: E402
 from physdreamer.losses import KLOptions  # noqa: E402
 from physdreamer.prediction import fresh_sequences, prediction_errors  # noqa: E402
-from physdreamer.pretrain import collect, dynamics_kl  # noqa: E402
+from physdreamer.pretrain import collect, dynamics_kl, weight_average  # noqa: E402
 
 TEST_POLICIES = ("scripted", "noisy", "random")
 
@@ -58,7 +57,7 @@ def pretrained(
     ``--report-at`` / ``--ema`` also its snapshots and weight averages, each labelled."""
     torch.manual_seed(seed)
     dynamics = instantiate(cfg.dynamics.model)
-    averages = {d: AveragedModel(dynamics, multi_avg_fn=get_ema_multi_avg_fn(d)) for d in args.ema}
+    averages = {d: weight_average(dynamics, d) for d in args.ema}
     models = {}
 
     def on_update(n: int) -> None:
@@ -98,7 +97,7 @@ def main() -> None:
                         help="also score each model after these update counts (< --updates)")
     parser.add_argument("--ema", type=float, nargs="+", default=[],
                         help="also score an exponential moving average of the weights with "
-                             "these decays (torch.optim.swa_utils), at every scored count")
+                             "these decays (pretrain.weight_average), at every scored count")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scratch = Path(tempfile.mkdtemp())
