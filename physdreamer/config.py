@@ -611,9 +611,10 @@ def _changed_values(values: dict, defaults: dict, prefix: str = "") -> list[str]
     """The dotted keys of ``values`` whose value differs from ``defaults`` (or is not in it)."""
     out = []
     for key, value in values.items():
-        default = defaults.get(key) if isinstance(defaults, dict) else None
+        default = defaults.get(key)
         if isinstance(value, dict):
-            out += _changed_values(value, default or {}, f"{prefix}{key}.")
+            nested = default if isinstance(default, dict) else {}
+            out += _changed_values(value, nested, f"{prefix}{key}.")
         elif value != default:
             out.append(f"{prefix}{key}={value}")
     return out

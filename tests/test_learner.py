@@ -223,24 +223,30 @@ def test_pretrained_dynamics_beats_constant_velocity(robot, free_nats):
     assert model <= 0.5 * constant, (model, constant)
 
 
-def test_weight_average_of_the_pretraining_is_the_ema_of_each_updates_weights():
-    """``pretrain.weight_average``: ``on_update`` runs after every update and the average is
-    the exponential moving average of the iterates (the first iterate starts it)."""
-    torch.manual_seed(0)
-    train = collect("heron", 500, seed=0)
+
+def test_pretraining_saves_the_weight_average_not_the_last_iterate(tmp_path):
+    """``pretrain.weight_average``: ``mode=pretrain_dynamics`` (``pretrain``) saves the EMA of
+    the iterates, which ``on_update`` feeds after every update: a decay of ~0 saves the last
+    iterate (the same run as 0, seeded), 0.5 saves other weights."""
+    from hydra import compose, initialize_config_dir
+
+    from physdreamer.config import CONF_DIR
+    from physdreamer.pretrain import pretrain
+
+    def saved(decay: float) -> dict[str, torch.Tensor]:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("config", overrides=[
+                "experiment=smoke", "dynamics=learned", "progress=false",
+                f"pretrain.weight_average={decay}",
+            ])
+        return torch.load(pretrain(cfg, tmp_path / str(decay)), weights_only=True)["state_dict"]
+
+    last, near_zero, half = saved(0.0), saved(1e-12), saved(0.5)
+    for name, value in last.items():
+        torch.testing.assert_close(near_zero[name], value)
+    assert any(not torch.allclose(half[name], value) for name, value in last.items())
+    calls = []
     dynamics = LearnedDynamics(stoch=2, deter=8, hidden=8)
-    average, iterates = weight_average(dynamics, 0.5), []
-
-    def on_update(n: int) -> None:
-        average.update_parameters(dynamics)
-        iterates.append((n, snapshot(dynamics)))
-
-    pretrain_dynamics(dynamics, lambda: slices(train, 4, 10), 4, lr=1e-2, progress=False,
-                      on_update=on_update)
-    assert [n for n, _ in iterates] == [1, 2, 3, 4]
-    expected = iterates[0][1]
-    for _, weights in iterates[1:]:
-        expected = {k: 0.5 * expected[k] + 0.5 * w for k, w in weights.items()}
-    for name, value in average.module.state_dict().items():
-        torch.testing.assert_close(value, expected[name])
-    assert changed(dynamics, expected) and weight_average(dynamics, 0.0) is None
+    pretrain_dynamics(dynamics, lambda: slices(collect("heron", 500), 4, 10), 3, progress=False,
+                      on_update=calls.append)
+    assert calls == [1, 2, 3] and weight_average(dynamics, 0.0) is None
