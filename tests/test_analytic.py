@@ -18,8 +18,6 @@ from physdreamer.dynamics.analytic import (
     analytic_dynamics,
 )
 
-torch.set_num_threads(2)
-
 OPEN_WATER = np.zeros((0, 2, 2))  # no shore: nothing to collide with
 START_HEADING = 0.8  # rad, world frame
 CURRENT_DIRECTION = -2.0  # rad, world frame

@@ -131,7 +131,7 @@ def test_proprio_std_weighs_the_reconstruction_and_is_kept_by_the_frozen_slot(si
     a = DynamicsLoss(unit)(batch)
     torch.manual_seed(1)
     b = DynamicsLoss(tight)(batch)
-    assert float(a["loss_dyn_reco"]) > 0
+    assert a["loss_dyn_reco"].item() > 0
     assert torch.allclose(b["loss_dyn_reco"], a["loss_dyn_reco"] / 0.09, rtol=1e-5)
     assert torch.equal(b["loss_dyn_kl"], a["loss_dyn_kl"])
     save_dynamics(tight, tmp_path / "dynamics.pt", "heron")
