@@ -166,7 +166,7 @@ def test_dynamics_overshoot_decodes_x_along_the_open_loop_prior(sim_batch):
                     break  # row 1: the window from k = 4 ends at the episode start k = 6
                 state, _, _, belief = dynamics.prior_step(state, belief, actions[row, k])
                 error = dynamics.decode(state, belief) - proprio[row, k]
-                total, count = total + 0.5 * float(error.square().sum()), count + 1
+                total, count = total + 0.5 * float(error.detach().square().sum()), count + 1
     assert count == 4 + 4 + 4 + 1
     assert float(losses["loss_dyn_overshoot"]) == pytest.approx(total / count, rel=1e-5)
     # it trains the transition, not only the decoder
@@ -221,7 +221,6 @@ def test_pretrained_dynamics_beats_constant_velocity_fast():
 def test_pretrained_dynamics_beats_constant_velocity(robot, free_nats):
     model, constant = pretrained_errors(robot, env_steps=20_000, updates=1000, free_nats=free_nats)
     assert model <= 0.5 * constant, (model, constant)
-
 
 
 def test_pretraining_saves_the_weight_average_not_the_last_iterate(tmp_path):
