@@ -168,7 +168,7 @@ def test_dynamics_overshoot_decodes_x_along_the_open_loop_prior(sim_batch):
                 error = dynamics.decode(state, belief) - proprio[row, k]
                 total, count = total + 0.5 * float(error.detach().square().sum()), count + 1
     assert count == 4 + 4 + 4 + 1
-    assert float(losses["loss_dyn_overshoot"]) == pytest.approx(total / count, rel=1e-5)
+    assert float(losses["loss_dyn_overshoot"].detach()) == pytest.approx(total / count, rel=1e-5)
     # it trains the transition, not only the decoder
     (grad,) = torch.autograd.grad(losses["loss_dyn_overshoot"], dynamics.rssm.cell.weight_hh)
     assert grad.abs().sum() > 0
