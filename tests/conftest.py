@@ -53,6 +53,16 @@ ROBUST = dict(
 SMALL_DYNAMICS = dict(stoch=4, deter=16, hidden=16, decoder_units=24)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``--dist loadgroup``), the tests of a module that use one of its
+    module-scoped fixtures (a trained run folder, a report) go to one worker, which builds the
+    fixture once; the other tests spread over the workers one by one."""
+    for item in items:
+        defs = item._fixtureinfo.name2fixturedefs
+        if any(defs[name][-1].scope == "module" for name in item.fixturenames if name in defs):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
 def random_actions(steps: int, seed: int, hold: int = 10) -> torch.Tensor:
     """Piecewise-constant uniform actions ``[steps, 2]`` in [-1, 1], each held ``hold`` steps."""
     generator = torch.Generator().manual_seed(seed)
