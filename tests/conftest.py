@@ -3,6 +3,7 @@ data in the replay convention (TorchRL ``GymEnv`` + ``InitTracker`` rollouts).""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -61,6 +62,48 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         defs = item._fixtureinfo.name2fixturedefs
         if any(defs[name][-1].scope == "module" for name in item.fixturenames if name in defs):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
+#: open-loop comparisons with the simulator's robots: no shore, 20 s at 12 Hz, a new action
+#: every 1 s, the robots starting at this world-frame heading (rad)
+OPEN_WATER = np.zeros((0, 2, 2))
+START_HEADING = 0.8
+STEPS, HOLD = 240, 12
+
+
+def held_actions(batch: int) -> np.ndarray:
+    """Uniform actions in [-1, 1] (seed 7), each held ``HOLD`` steps: ``[STEPS, batch, 2]``."""
+    rng = np.random.default_rng(7)
+    return np.repeat(rng.uniform(-1, 1, (STEPS // HOLD, batch, 2)), HOLD, axis=0)
+
+
+def simulate(sims: list, actions: np.ndarray) -> np.ndarray:
+    """Each robot of ``sims`` driven by its column of ``actions [T, B, 2]``: ``(u, v, r)``
+    ``[T, B, 3]``."""
+    simulated = []
+    for action in actions:
+        for sim, a in zip(sims, action, strict=True):
+            sim.step(*a)
+        simulated.append([sim.body_velocity for sim in sims])
+    return np.array(simulated)
+
+
+def predict(model, state, belief, actions: np.ndarray) -> np.ndarray:
+    """``model.prior_step`` from ``(state, belief)`` under ``actions [T, B, 2]``: ``[T, B, 3]``."""
+    predicted = []
+    with torch.no_grad():
+        for action in torch.from_numpy(actions).float():
+            _, _, state, belief = model.prior_step(state, belief, action)
+            predicted.append(state.numpy())
+    return np.array(predicted)
+
+
+def assert_tracks(simulated: np.ndarray, predicted: np.ndarray, tolerance: float = 0.02) -> None:
+    """The robots moved (|u| and |r| above 0.5 somewhere for each) and the prediction stays
+    within ``tolerance`` of the simulation in every component at every step."""
+    assert np.abs(simulated).max(axis=(0, 1))[[0, 2]].min() > 0.5, "the robots barely moved"
+    max_error = np.abs(simulated - predicted).max(axis=(0, 1))
+    assert (max_error <= tolerance).all(), f"max |Δu|, |Δv|, |Δr| = {max_error}"
 
 
 def random_actions(steps: int, seed: int, hold: int = 10) -> torch.Tensor:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import OPEN_WATER, START_HEADING, assert_tracks, held_actions, predict, simulate
 
 from envs.params import HeronParams
 from envs.robots import Heron, Husky
@@ -18,10 +19,7 @@ from physdreamer.dynamics.analytic import (
     analytic_dynamics,
 )
 
-OPEN_WATER = np.zeros((0, 2, 2))  # no shore: nothing to collide with
-START_HEADING = 0.8  # rad, world frame
 CURRENT_DIRECTION = -2.0  # rad, world frame
-STEPS, HOLD = 240, 12  # 20 s at 12 Hz, a new action every 1 s
 CONDITIONS = {"nominal": (1.0, 0.0), "damping_x2": (2.0, 0.0), "current": (1.0, 0.4)}
 
 
@@ -50,21 +48,8 @@ def make_pair(robot: str, damping_scale: float, current_speed: float):
 def test_open_loop_matches_the_simulator(robot, condition):
     pairs = [make_pair(robot, *CONDITIONS[condition]) for _ in range(3)]
     sims, model = [sim for sim, _ in pairs], pairs[0][1]  # 3 robots, one batched model
-    rng = np.random.default_rng(7)
-    actions = np.repeat(rng.uniform(-1, 1, (STEPS // HOLD, 3, 2)), HOLD, axis=0)
-    state, belief = model.initial(torch.Size([3]))
-    simulated, predicted = [], []
-    with torch.no_grad():
-        for action in actions:
-            for sim, a in zip(sims, action, strict=True):
-                sim.step(*a)
-            _, _, state, belief = model.prior_step(state, belief, torch.from_numpy(action).float())
-            simulated.append([sim.body_velocity for sim in sims])
-            predicted.append(state.numpy())
-    simulated, predicted = np.array(simulated), np.array(predicted)
-    assert np.abs(simulated).max(axis=(0, 1))[[0, 2]].min() > 0.5, "the robots barely moved"
-    max_error = np.abs(simulated - predicted).max(axis=(0, 1))
-    assert (max_error <= 0.02).all(), f"max |Δu|, |Δv|, |Δr| = {max_error}"
+    actions = held_actions(3)
+    assert_tracks(simulate(sims, actions), predict(model, *model.initial(torch.Size([3])), actions))
 
 
 @pytest.mark.parametrize("robot", ["heron", "husky"])

@@ -11,7 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import SMALL
+from conftest import (
+    OPEN_WATER,
+    SMALL,
+    START_HEADING,
+    assert_tracks,
+    held_actions,
+    predict,
+    simulate,
+)
 from hydra import compose, initialize_config_dir
 
 from envs.robots import Heron, Husky
@@ -27,9 +35,6 @@ from physdreamer.dynamics.randomised import (
 from physdreamer.imagination import imagine
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
-OPEN_WATER = np.zeros((0, 2, 2))
-START_HEADING = 0.8  # rad, world frame
-STEPS, HOLD = 240, 12  # 20 s at 12 Hz, a new action every 1 s
 ROBOTS = ("heron", "husky")
 
 
@@ -64,30 +69,13 @@ def test_a_fixed_draw_is_the_simulator_under_that_perturbation(robot):
             sims.append(Heron(OPEN_WATER, pose, damping_scale=float(scale), current=world))
         else:
             sims.append(Husky(OPEN_WATER, pose, damping_scale=float(scale)))
-    rng = np.random.default_rng(7)
-    actions = np.repeat(rng.uniform(-1, 1, (STEPS // HOLD, 4, 2)), HOLD, axis=0)
-    simulated, predicted = [], []
-    with torch.no_grad():
-        for action in actions:
-            for sim, a in zip(sims, action, strict=True):
-                sim.step(*a)
-            _, _, state, belief = model.prior_step(state, belief, torch.from_numpy(action).float())
-            simulated.append([sim.body_velocity for sim in sims])
-            predicted.append(state.numpy())
-    simulated, predicted = np.array(simulated), np.array(predicted)
-    assert np.abs(simulated).max(axis=(0, 1))[[0, 2]].min() > 0.5, "the robots barely moved"
-    max_error = np.abs(simulated - predicted).max(axis=(0, 1))
-    assert (max_error <= 0.02).all(), f"max |Δu|, |Δv|, |Δr| = {max_error}"
+    actions = held_actions(4)
+    simulated = simulate(sims, actions)
+    assert_tracks(simulated, predict(model, state, belief, actions))
     # guard: the plain (nominal) slot visibly disagrees with the perturbed simulator
     nominal = analytic_dynamics(robot)
-    state, belief = nominal.initial(torch.Size([4]))
-    wrong = []
-    with torch.no_grad():
-        for action in actions:
-            action = torch.from_numpy(action).float()
-            _, _, state, belief = nominal.prior_step(state, belief, action)
-            wrong.append(state.numpy())
-    assert np.abs(simulated - np.array(wrong)).max() > 0.05
+    wrong = predict(nominal, *nominal.initial(torch.Size([4])), actions)
+    assert np.abs(simulated - wrong).max() > 0.05
 
 
 def test_draws_stay_in_range_and_differ_between_trajectories():
