@@ -167,6 +167,9 @@ class PretrainConf:
     # uniform random action (covers the actions an actor takes); scripted | noisy (scripted +
     # N(0, 0.3) on the actions) | random
     policy: str = "mixed"
+    # std of Gaussian noise on the scripted controller's actions of scripted and mixed (clipped
+    # to [-1, 1]; noisy keeps its 0.3): the step-to-step jitter a stochastic actor's thrust has
+    action_noise: float = 0.0
     env_steps: int = 20_000
     updates: int = 3_000
     batch_size: int = 16
@@ -527,6 +530,8 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(
             f"pretrain.weight_average must be in [0, 1), got {cfg.pretrain.weight_average}"
         )
+    if cfg.pretrain.action_noise < 0:
+        raise ValueError(f"pretrain.action_noise must be >= 0, got {cfg.pretrain.action_noise}")
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (

@@ -47,7 +47,9 @@ def fresh_sequences(
     if steps is None:
         steps = EPISODE_STEPS * max(1, math.ceil(sequences * length / EPISODE_STEPS))
     seed = TEST_SEEDS[policy]
-    test_cfg = OmegaConf.merge(cfg, {"pretrain": {"policy": policy}, "seed": seed})
+    test_cfg = OmegaConf.merge(
+        cfg, {"pretrain": {"policy": policy, "action_noise": 0.0}, "seed": seed}
+    )
     test_cfg.progress = False
     replay = collect(test_cfg, Path(folder), steps, sequences, length)
     torch.manual_seed(seed)

@@ -35,11 +35,14 @@ from physdreamer.plots import learning_curves, proprio_prediction
 from physdreamer.runtime import progress, seed_everything
 
 #: data-collection policies of ``pretrain.policy`` (None: TorchRL's uniform random policy)
+#: (robot, seed, action noise) -> policy
 POLICIES = {
-    "scripted": lambda robot, seed: scripted_policy(robot),
-    "mixed": lambda robot, seed: scripted_policy(robot, random_segments=0.5, seed=seed),
-    "noisy": lambda robot, seed: scripted_policy(robot, action_noise=0.3, seed=seed),
-    "random": lambda robot, seed: None,
+    "scripted": lambda robot, seed, noise: scripted_policy(robot, seed=seed, action_noise=noise),
+    "mixed": lambda robot, seed, noise: scripted_policy(
+        robot, random_segments=0.5, seed=seed, action_noise=noise
+    ),
+    "noisy": lambda robot, seed, noise: scripted_policy(robot, action_noise=0.3, seed=seed),
+    "random": lambda robot, seed, noise: None,
 }
 
 
@@ -47,7 +50,7 @@ def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len:
     """A replay of ``steps`` env steps of the ``pretrain.policy`` (:data:`POLICIES`) on
     ``cfg.robot``, on random lakes drawn from ``cfg.seed``."""
     replay = make_replay(folder, max(steps, seq_len), seq_len, batch_size)
-    policy = POLICIES[str(cfg.pretrain.policy)](cfg.robot, cfg.seed)
+    policy = POLICIES[str(cfg.pretrain.policy)](cfg.robot, cfg.seed, cfg.pretrain.action_noise)
     env_fn = partial(make_env, cfg.robot, cfg.perturbation, seed=cfg.seed)
     collector = Collector(env_fn, policy, frames_per_batch=500, total_frames=steps)
     bar = progress(steps, f"collect ({cfg.pretrain.policy})", cfg.progress)

@@ -249,3 +249,32 @@ def test_pretraining_saves_the_weight_average_not_the_last_iterate(tmp_path):
     pretrain_dynamics(dynamics, lambda: slices(collect("heron", 500), 4, 10), 3, progress=False,
                       on_update=calls.append)
     assert calls == [1, 2, 3] and weight_average(dynamics, 0.0) is None
+
+
+def test_pretraining_action_noise_jitters_the_controller_but_not_the_test_sequences(tmp_path):
+    """``pretrain.action_noise``: the collected scripted actions jitter from step to step (as a
+    stochastic actor's do); the Fig. 2 test sequences of a named policy stay what they are
+    whatever noise the training data had."""
+    from hydra import compose, initialize_config_dir
+
+    from physdreamer.config import CONF_DIR
+    from physdreamer.prediction import fresh_sequences
+    from physdreamer.pretrain import collect as collect_pretraining
+
+    def cfg(noise: float):
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose("config", overrides=[
+                "experiment=smoke", "dynamics=learned", "progress=false",
+                "pretrain.policy=scripted", f"pretrain.action_noise={noise}",
+            ])
+
+    def jitter(noise: float) -> float:
+        actions = collect_pretraining(cfg(noise), tmp_path / f"train{noise}", 500, 2, 50)[:500]
+        return actions["action"].diff(dim=0).abs().mean().item()
+
+    assert jitter(0.2) > 1.5 * jitter(0.0)  # measured: 0.28 against 0.15
+    clean, noisy = (
+        fresh_sequences(cfg(n), "scripted", tmp_path / f"test{n}", sequences=2, steps=500)
+        for n in (0.0, 0.2)
+    )
+    assert torch.equal(clean["action"], noisy["action"])
