@@ -82,6 +82,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--robots", nargs="+", default=["heron", "husky"])
     parser.add_argument("--train-policy", default="mixed")
+    parser.add_argument("--train-noise", type=float, default=0.0,
+                        help="pretrain.action_noise of the training data (its scripted steps)")
     parser.add_argument("--train-steps", type=int, default=20_000)
     parser.add_argument("--updates", type=int, default=3000)
     parser.add_argument("--threads", type=int, default=1)
@@ -113,7 +115,7 @@ def main() -> None:
     print("| robot | model | test data | u | v | r | constant u | v | r | ratio u | v | r |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for robot in args.robots:
-        cfg = config(robot, args.train_policy, 0)
+        cfg = config(robot, args.train_policy, 0, [f"pretrain.action_noise={args.train_noise}"])
         train = collect(cfg, scratch / f"{robot}_train", args.train_steps, 16, 50)
         tests = {
             policy: fresh_sequences(cfg, policy, scratch / f"{robot}_{policy}", sequences=64,
@@ -122,7 +124,10 @@ def main() -> None:
         }
         models = {"analytic": analytic_dynamics(robot)}
         for variant, overrides, seed in runs:
-            name = ", ".join([variants[variant][0], *overrides])
+            noise = [f"trained on {args.train_policy} + N(0, {args.train_noise})"] * bool(
+                args.train_noise
+            )
+            name = ", ".join([variants[variant][0], *noise, *overrides])
             name += f" (seed {seed})" if len(args.init_seeds) > 1 else ""
             kl, cfg = variants[variant][1], config(robot, args.train_policy, 0, overrides)
             models |= pretrained(cfg, kl or dynamics_kl(cfg.agent.model), train, seed,
