@@ -246,6 +246,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         return {"time/wall_s": counters["wall_s"]}
 
     def checkpoint() -> None:
+        if not len(replay):  # stopped before the first steps were stored: nothing to resume
+            return
         wall()
         save_replay(replay)
         counters["metrics_rows"] = logger.rows

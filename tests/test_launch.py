@@ -164,13 +164,14 @@ def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path: Path):
         text=True,
     )
     deadline = time.monotonic() + 150
-    while time.monotonic() < deadline and not (run / "replay").exists():
-        time.sleep(0.5)
-    time.sleep(3)
+    # the replay's memmaps appear with the first stored steps (a SIGTERM before them: test_
+    # reliability's test_a_sigterm_before_the_first_steps_are_stored_...)
+    while time.monotonic() < deadline and not (run / "replay" / "storage").exists():
+        time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
-    assert "SIGTERM" in err
-    assert (run / "checkpoint.pt").is_file()
+    assert proc.returncode == 143 and "SIGTERM" in err, err[-2000:]
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] >= 500
 
 
 @pytest.mark.parametrize(

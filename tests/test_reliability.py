@@ -314,6 +314,39 @@ def test_sigterm_exits_143_and_the_resume_finishes_the_run(tmp_path: Path):
     resume_and_check_complete(run)
 
 
+def test_a_sigterm_before_the_first_steps_are_stored_stops_cleanly_and_resume_trains(
+    tmp_path: Path,
+):
+    """A SIGTERM while the first collector is built (metrics.csv is written just before the
+    handler is installed; the first 500 steps take longer than 0.1 s): exit 143 with the resume
+    line, no checkpoint of an empty replay, and ``resume=`` trains the run from the start."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "launch.py", *FAST, f"hydra.run.dir={run}"],
+        cwd=ROOT,
+        env={**os.environ, "WANDB_MODE": "offline"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (run / "metrics.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and "Traceback" not in err, err[-2000:]
+    assert "stopped by SIGTERM at 0 env steps" in err and f"resume={run}" in err
+    assert not (run / "checkpoint.pt").exists()
+    result = subprocess.run(
+        [sys.executable, "launch.py", *FAST, f"resume={run}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "WANDB_MODE": "offline"},
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 500
+
+
 def test_a_disk_without_room_for_an_episode_stops_the_run_before_it_writes(tmp_path: Path):
     cfg = compose_cfg(*FAST, "train.env_steps=1000", "train.plots=false")
     train(cfg, tmp_path)  # a finished run of two episodes
