@@ -249,9 +249,10 @@ BLOCKS = (*FAST, "train.env_steps=1500", "train.updates_per_episode=40",
           "train.checkpoint_every_updates=2", "train.plots=false")
 
 
-def start_run(run: Path) -> subprocess.Popen:
+def start_run(run: Path, args: tuple[str, ...] = BLOCKS) -> subprocess.Popen:
+    """``launch.py args`` into ``run``, in the background; its stderr is piped."""
     return subprocess.Popen(
-        [sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={run}"],
+        [sys.executable, "launch.py", *args, f"hydra.run.dir={run}"],
         cwd=ROOT,
         env={**os.environ, "WANDB_MODE": "offline"},
         stdout=subprocess.DEVNULL,
@@ -318,21 +319,15 @@ def test_a_sigterm_before_the_first_steps_are_stored_stops_cleanly_and_resume_tr
     tmp_path: Path,
 ):
     """A SIGTERM while the first collector is built (metrics.csv is written just before the
-    handler is installed; the first 500 steps take longer than 0.1 s): exit 143 with the resume
+    handler is installed; building the collector and the first 500 steps take longer than
+    0.02 s): exit 143 with the resume
     line, no checkpoint of an empty replay, and ``resume=`` trains the run from the start."""
     run = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "launch.py", *FAST, f"hydra.run.dir={run}"],
-        cwd=ROOT,
-        env={**os.environ, "WANDB_MODE": "offline"},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start_run(run, FAST)
     deadline = time.monotonic() + 120
     while not (run / "metrics.csv").exists() and time.monotonic() < deadline:
         time.sleep(0.005)
-    time.sleep(0.1)
+    time.sleep(0.02)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143 and "Traceback" not in err, err[-2000:]
