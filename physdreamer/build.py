@@ -3,11 +3,14 @@ The config chooses the classes (``_target_``); this module only adds the shapes.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch import nn
 
+from physdreamer.checkpoint import load_checkpoint
 from physdreamer.learner import Learner
 
 ACTION_DIM = 2
@@ -60,3 +63,18 @@ def checkpoint_meta(cfg: DictConfig) -> dict:
         "dynamics": cfg.dynamics.name if cfg.agent.uses_dynamics else None,
         "n_beams": cfg.robot.n_beams,
     }
+
+
+def trained_agent(run_cfg: DictConfig, checkpoint: str | Path) -> nn.Module:
+    """The agent of a run folder's config with its checkpoint's weights (no optimizer, no RNG)."""
+    checkpoint = Path(checkpoint)
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"{checkpoint.parent} has no checkpoint.pt: nothing to evaluate")
+    agent = build_agent(run_cfg)
+    load_checkpoint(
+        checkpoint,
+        modules={"agent": agent},
+        expected_meta=checkpoint_meta(run_cfg),
+        restore_rng=False,
+    )
+    return agent

@@ -26,13 +26,13 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from physdreamer.build import trained_agent
 from physdreamer.checkpoint import read_checkpoint
 from physdreamer.conditions import (
     evaluate_condition,
     evaluation_done,
     evaluation_settings,
     run_agent,
-    trained_agent,
 )
 from physdreamer.config import (
     TransferConf,

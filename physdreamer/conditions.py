@@ -13,27 +13,12 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from physdreamer.build import build_agent, checkpoint_meta
-from physdreamer.checkpoint import load_checkpoint
+from physdreamer.build import trained_agent
 from physdreamer.config import condition, condition_name, run_folder_config, with_groups
 from physdreamer.plots import reward_boxplot, trajectories
 from physdreamer.report import SETTINGS_SUFFIX
 from physdreamer.train import Run, run_evaluation
 from physdreamer.transfer import target_config
-
-
-def trained_agent(run_cfg: DictConfig, checkpoint: Path) -> nn.Module:
-    """The agent of a run folder's config with its checkpoint's weights (no optimizer, no RNG)."""
-    if not checkpoint.is_file():
-        raise FileNotFoundError(f"{checkpoint.parent} has no checkpoint.pt: nothing to evaluate")
-    agent = build_agent(run_cfg)
-    load_checkpoint(
-        checkpoint,
-        modules={"agent": agent},
-        expected_meta=checkpoint_meta(run_cfg),
-        restore_rng=False,
-    )
-    return agent
 
 
 def run_agent(folder: Path) -> tuple[DictConfig, nn.Module]:

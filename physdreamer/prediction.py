@@ -17,8 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 
 from physdreamer.agent import open_loop_errors, predict_open_loop
-from physdreamer.build import build_agent, checkpoint_meta
-from physdreamer.checkpoint import load_checkpoint
+from physdreamer.build import trained_agent
 from physdreamer.config import EPISODE_STEPS
 from physdreamer.data import sample_slices
 from physdreamer.dynamics.base import DynamicsModel
@@ -98,11 +97,4 @@ def trained_dynamics(run_cfg: DictConfig, checkpoint: str | Path) -> DynamicsMod
     weights of its ``checkpoint``; ValueError for an agent without one."""
     if not run_cfg.agent.uses_dynamics:
         raise ValueError(f"agent={run_cfg.agent.name} has no dynamics slot")
-    agent = build_agent(run_cfg)
-    load_checkpoint(
-        checkpoint,
-        modules={"agent": agent},
-        expected_meta=checkpoint_meta(run_cfg),
-        restore_rng=False,
-    )
-    return agent.dynamics.eval()
+    return trained_agent(run_cfg, checkpoint).dynamics.eval()
