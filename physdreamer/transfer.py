@@ -22,10 +22,12 @@ from physdreamer.train import Run, run_evaluation
 ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
 
-def copy_environment_model(source: nn.Module, target: nn.Module, keep_reward: bool) -> None:
+def copy_environment_model(source: nn.Module, target: nn.Module) -> bool:
     """Load robot B's environment model (encoder, environment RSSM, laser decoder, the
-    distance head if any and, when ``keep_reward``, the reward head) from ``source`` into
-    ``target``'s world model."""
+    distance head if any) from ``source`` into ``target``'s world model, and its reward head
+    when that reads ``[S_env, x]`` (``reward_input="env_and_x"``: nothing robot-specific).
+    Returns whether the reward head was copied (else the transfer retrains it)."""
+    keep_reward = target.world_model.reward_input == "env_and_x"
     parts = ENVIRONMENT_MODEL + (("reward_head",) if keep_reward else ())
     if target.world_model.distance_head is not None:
         parts += ("distance_head",)
@@ -33,6 +35,7 @@ def copy_environment_model(source: nn.Module, target: nn.Module, keep_reward: bo
         getattr(target.world_model, name).load_state_dict(
             getattr(source.world_model, name).state_dict()
         )
+    return keep_reward
 
 
 def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
@@ -80,8 +83,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         )
     target_cfg = target_config(cfg, source_cfg)
     agent = build_agent(target_cfg).to(resolve_device(cfg.device))
-    keep_reward = target_cfg.agent.model.reward_input == "env_and_x"
-    copy_environment_model(source_agent, agent, keep_reward)
+    keep_reward = copy_environment_model(source_agent, agent)
     learner = build_learner(target_cfg, agent, train_env_model=False, train_reward=not keep_reward)
     t = source_cfg.train
     replay = reopen_replay(source.replay, t.replay_capacity, t.seq_len, t.batch_size)

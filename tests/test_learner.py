@@ -13,6 +13,7 @@ from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dyn
 from physdreamer.learner import Learner, pretrain_dynamics
 from physdreamer.losses import DynamicsLoss, KLOptions
 from physdreamer.pretrain import weight_average
+from physdreamer.transfer import ENVIRONMENT_MODEL, copy_environment_model
 from physdreamer.world_model import observed_sequence, previous_sequence, reset_mask
 
 
@@ -88,6 +89,27 @@ def test_transfer_mode_keeps_the_environment_model(train_reward, sim_batch, tmp_
     assert not any(changed(m, b) for m, b in zip(env_parts, before, strict=True))
     assert changed(model.reward_head, reward) == train_reward
     assert changed(agent.actor, actor) and changed(agent.value, value)
+
+
+@pytest.mark.parametrize("reward_input", ["env_and_dyn", "env_and_x"])
+def test_transfer_copies_the_environment_model_and_the_reward_head_only_on_env_and_x(
+    reward_input, tmp_path
+):
+    """The reward head of ``[S_env, x]`` reads nothing robot-specific, so robot A keeps B's;
+    one of ``[S_env, S_dyn]`` is retrained. The target's dynamics, actor and value stay its own."""
+    torch.manual_seed(0)
+    source = make_agent("physdreamer", "analytic", reward_input=reward_input)
+    target = make_agent("physdreamer", "analytic", robot="husky", reward_input=reward_input)
+    keep = {name: snapshot(getattr(target, name)) for name in ("dynamics", "actor", "value")}
+    reward = snapshot(target.world_model.reward_head)
+    kept = copy_environment_model(source, target)
+    for name in ENVIRONMENT_MODEL:
+        part = getattr(target.world_model, name)
+        assert not changed(part, snapshot(getattr(source.world_model, name))), name
+    copied = not changed(target.world_model.reward_head, snapshot(source.world_model.reward_head))
+    assert copied == kept == (reward_input == "env_and_x")
+    assert changed(target.world_model.reward_head, reward) == (reward_input == "env_and_x")
+    assert not any(changed(getattr(target, name), keep[name]) for name in keep)
 
 
 @pytest.mark.parametrize("options", ["v1", "robust"])
