@@ -3,9 +3,16 @@ data in the replay convention (TorchRL ``GymEnv`` + ``InitTracker`` rollouts).""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
 from tensordict import TensorDict
 from torchrl.envs import InitTracker, TransformedEnv
 
@@ -18,6 +25,15 @@ from physdreamer.environment import make_gym_env
 # collapse (10x slower, measured) when the two cores are shared (pytest-xdist, other jobs).
 torch.set_num_threads(1)
 
+ROOT = Path(__file__).resolve().parents[1]
+#: what ``launch.py`` runs under in the tests: offline, one OpenMP thread, unbuffered output
+LAUNCH_ENV = {
+    **os.environ,
+    "WANDB_MODE": "offline",
+    "HYDRA_FULL_ERROR": "0",
+    "OMP_NUM_THREADS": "1",
+    "PYTHONUNBUFFERED": "1",
+}
 ENV_IDS = {"heron": "ShoreFollowing-Heron-v0", "husky": "ShoreFollowing-Husky-v0"}
 ROBOTS = tuple(ENV_IDS)
 SLOTS = ("learned", "frozen", "analytic")
@@ -52,6 +68,45 @@ ROBUST = dict(
     explore_noise=0.0,
 )
 SMALL_DYNAMICS = dict(stoch=4, deter=16, hidden=16, decoder_units=24)
+
+
+def compose_cfg(*overrides: str) -> DictConfig:
+    """The run config ``launch.py overrides`` would get (not validated)."""
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def launch(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``launch.py args`` run to completion, as a user runs it; stdout and stderr as text."""
+    return subprocess.run(
+        [sys.executable, "launch.py", *args],
+        cwd=ROOT,
+        env=LAUNCH_ENV,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
+    """``result``, asserted to have exited 0 (the tail of its output otherwise)."""
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result
+
+
+def start_launch(*args: str, stderr: int = subprocess.DEVNULL) -> subprocess.Popen:
+    """``launch.py args`` in the background, in a process group of its own (``os.killpg``
+    reaches its launcher's workers); stdout discarded, ``stderr`` (e.g. ``subprocess.PIPE``)
+    as text."""
+    return subprocess.Popen(
+        [sys.executable, "launch.py", *args],
+        cwd=ROOT,
+        env=LAUNCH_ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

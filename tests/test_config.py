@@ -7,7 +7,7 @@ import itertools
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from conftest import compose_cfg
 from hydra.errors import ConfigCompositionException
 from hydra.utils import get_method
 from omegaconf.errors import ValidationError
@@ -16,18 +16,12 @@ from physdreamer import config as schema
 from physdreamer.build import build_agent, build_learner
 from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
 ROBOTS = ["heron", "husky"]
 PERTURBATIONS = ["nominal", "damping_x2", "current", "damping_x2_current", "sensor_noise"]
 AGENTS = ["physdreamer", "dreamer", "dreamer_proprio"]
 DYNAMICS = ["learned", "frozen", "analytic"]
 SMALL = ["agent.model.env_stoch=4", "agent.model.env_deter=8", "agent.model.env_hidden=8",
          "agent.model.cnn_depth=2", "robot.n_beams=64"]
-
-
-def compose_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose("config", overrides=list(overrides))
 
 
 @pytest.fixture(scope="module")

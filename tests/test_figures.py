@@ -10,14 +10,12 @@ import math
 import os
 import shutil
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
+from conftest import compose_cfg, launch, ok, start_launch
 from omegaconf import OmegaConf
 
 from envs.lakes import evaluation_lake
@@ -25,8 +23,6 @@ from physdreamer.checkpoint import read_checkpoint
 from physdreamer.config import condition, condition_name, validate
 from physdreamer.logging import read_metrics
 
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "HYDRA_FULL_ERROR": "0", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 CONDITIONS = ("nominal", "damping_x2", "current", "damping_x2_current")  # the preset's
 #: smoke sizes, one thread, a 60-step evaluation, no Fig. 2 in the report
 SMALL = (
@@ -47,19 +43,10 @@ FIG4 = (
 )
 
 
-def launch(*args: str, timeout: float = 300) -> str:
-    """``launch.py args`` to completion; its stdout + stderr."""
-    result = subprocess.run(
-        [sys.executable, "launch.py", *args],
-        cwd=ROOT,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output[-4000:]
-    return output
+def launched(*args: str, timeout: float = 300) -> str:
+    """``launch.py args`` to completion, asserted to succeed; its stdout + stderr."""
+    result = ok(launch(*args, timeout=timeout))
+    return result.stdout + result.stderr
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -79,14 +66,7 @@ def counters(run: Path) -> dict[str, int]:
 def kill_after_first_episode(args: tuple[str, ...], run: Path) -> dict[str, int]:
     """Start ``launch.py args``; SIGKILL it (its whole process group) once ``run`` has a
     checkpoint of at least one episode; return that checkpoint's counters."""
-    proc = subprocess.Popen(
-        [sys.executable, "launch.py", *args],
-        cwd=ROOT,
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    proc = start_launch(*args)
     deadline = time.monotonic() + 150
     try:
         while time.monotonic() < deadline and proc.poll() is None:
@@ -111,7 +91,7 @@ def fig4(tmp_path_factory) -> tuple[Path, dict[str, int], str]:
     folder = tmp_path_factory.mktemp("fig4") / "multirun"
     args = (*FIG4, f"hydra.sweep.dir={folder}")
     killed = kill_after_first_episode(args, folder / "physdreamer_s0")
-    return folder, killed, launch(*args)
+    return folder, killed, launched(*args)
 
 
 def test_fig4_trains_on_nominal_and_evaluates_every_condition(fig4):
@@ -160,7 +140,7 @@ def test_fig4_rerun_skips_finished_trainings_and_evaluations(fig4):
     folder, _, _ = fig4
     before = stamps(folder, "checkpoint.pt") | stamps(folder, "eval_*")
     steps = {s: counters(folder / f"physdreamer_s{s}") for s in (0, 1)}
-    output = launch(*FIG4, f"hydra.sweep.dir={folder}")
+    output = launched(*FIG4, f"hydra.sweep.dir={folder}")
     for seed in (0, 1):
         run = folder / f"physdreamer_s{seed}"
         assert f"{run}: training finished (1000 env steps)" in output
@@ -180,14 +160,11 @@ def test_fig4_rerun_under_another_preset_refuses_its_trained_members(fig4, tmp_p
     folder = tmp_path / "multirun"
     shutil.copytree(fig4[0], folder)
     before = stamps(folder, "checkpoint.pt")
-    result = subprocess.run(
-        [sys.executable, "launch.py", *FIG4, f"hydra.sweep.dir={folder}", "learner.actor_lr=1e-4"],
-        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300,
-    )
-    output = result.stdout + result.stderr
-    assert result.returncode != 0, output[-4000:]
-    assert "was trained with other settings: learner.actor_lr=0.0001" in output
-    assert "training finished" not in output
+    result = launch(*FIG4, f"hydra.sweep.dir={folder}", "learner.actor_lr=1e-4")
+    said = result.stdout + result.stderr
+    assert result.returncode != 0, said[-4000:]
+    assert "was trained with other settings: learner.actor_lr=0.0001" in said
+    assert "training finished" not in said
     assert stamps(folder, "checkpoint.pt") == before
 
 
@@ -196,8 +173,8 @@ def test_eval_under_overridden_values_writes_distinct_conditions(fig4, tmp_path:
     shutil.copytree(fig4[0] / "physdreamer_s0", run, ignore=shutil.ignore_patterns("replay"))
     named = (run / "eval" / "eval_damping_x2.json").stat().st_mtime_ns
     common = ("mode=eval", f"run_dir={run}", "perturbation=damping_x2", *SMALL)
-    launch(*common, "perturbation.damping_scale=3.0", f"hydra.run.dir={tmp_path}/job1")
-    launch(
+    launched(*common, "perturbation.damping_scale=3.0", f"hydra.run.dir={tmp_path}/job1")
+    launched(
         *common,
         "perturbation.damping_scale=4.0",
         "perturbation.current_speed=0.3",
@@ -212,7 +189,7 @@ def test_eval_under_overridden_values_writes_distinct_conditions(fig4, tmp_path:
         assert (run / "eval" / f"eval_{name}.json").is_file()
         assert (run / "eval" / f"eval_{name}.npz").is_file()
     assert (run / "eval" / "eval_damping_x2.json").stat().st_mtime_ns == named  # not overwritten
-    launch("mode=report", f"report.dir={run}", *SMALL, f"hydra.run.dir={tmp_path}/job3")
+    launched("mode=report", f"report.dir={run}", *SMALL, f"hydra.run.dir={tmp_path}/job3")
     conditions = {r["condition"] for r in rows(run / "results.csv")}
     assert conditions == {*CONDITIONS, three, four}
 
@@ -227,8 +204,7 @@ def test_condition_names_follow_the_values():
 
 
 def test_an_unknown_condition_fails_at_start_naming_the_options():
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=["eval.conditions=[nominal,dampng_x2]"])
+    cfg = compose_cfg("eval.conditions=[nominal,dampng_x2]")
     with pytest.raises(ValueError, match=r"eval.conditions: no perturbation option 'dampng_x2'"):
         validate(cfg)
 
@@ -242,7 +218,7 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
         *SMALL,
         f"hydra.sweep.dir={folder}",
     )
-    output = launch(*args)
+    output = launched(*args)
     root = folder / "s0"
     steps = ("source", "online", "transfer_analytic", "dynamics", "transfer_frozen", "direct")
     assert {p.name for p in root.iterdir() if p.is_dir()} == {".hydra", *steps}
@@ -282,7 +258,7 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
     }
     # a rerun skips every step; mode=report over the folder draws Fig. 5
     before = stamps(root, "checkpoint.pt") | stamps(root, "*.npz") | stamps(root, "dynamics.pt")
-    again = launch(*args)
+    again = launched(*args)
     for step in ("source", "online"):
         assert f"{root / step}: training finished, skipped" in again
     for step in ("transfer_analytic", "transfer_frozen"):
@@ -293,11 +269,11 @@ def test_fig5_preset_leaves_one_folder_the_report_draws(tmp_path: Path):
     after = stamps(root, "checkpoint.pt") | stamps(root, "*.npz") | stamps(root, "dynamics.pt")
     assert after == before
     # another lead: the hairpin episodes alone are done again
-    moved = launch(*args, "transfer_comparison.hairpin_lead=8")
+    moved = launched(*args, "transfer_comparison.hairpin_lead=8")
     assert moved.count("hairpin episode, spawned 8.0 m before the turn") == 4
     assert f"{root / 'online'}: training finished, skipped" in moved
     (folder / "fig5_transfer.png").unlink()
-    launch("mode=report", f"report.dir={folder}", *SMALL, f"hydra.run.dir={tmp_path}/report")
+    launched("mode=report", f"report.dir={folder}", *SMALL, f"hydra.run.dir={tmp_path}/report")
     assert (folder / "fig5_transfer.png").is_file()
     hairpins = (folder / "results.md").read_text().split("## Hairpin episodes")[1]
     assert sum(line.startswith("| physdreamer[") for line in hairpins.splitlines()) == 4
@@ -316,12 +292,12 @@ def test_fig4_with_parallel_launchers_runs_and_skips(tmp_path: Path, launcher: s
         *SMALL,
         f"hydra.sweep.dir={tmp_path}",
     )
-    launch(*args, timeout=600)
+    launched(*args, timeout=600)
     runs = [tmp_path / "physdreamer_s0", tmp_path / "dreamer_s0"]
     for run in runs:
         assert counters(run)["env_steps"] == 500
         assert (run / "eval" / "eval_damping_x2.json").is_file()
     before = stamps(tmp_path, "checkpoint.pt") | stamps(tmp_path, "eval_*")
-    launch(*args, timeout=600)  # (submitit keeps the members' output in .submitit/)
+    launched(*args, timeout=600)  # (submitit keeps the members' output in .submitit/)
     assert stamps(tmp_path, "checkpoint.pt") | stamps(tmp_path, "eval_*") == before
     assert {r["group"] for r in rows(tmp_path / "results.csv")} == {"physdreamer", "dreamer"}

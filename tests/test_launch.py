@@ -3,36 +3,16 @@
 from __future__ import annotations
 
 import csv
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import launch, ok, start_launch
 
 from physdreamer.checkpoint import read_checkpoint
-
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "WANDB_MODE": "offline", "HYDRA_FULL_ERROR": "0", "PYTHONUNBUFFERED": "1"}
-
-
-def launch(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "launch.py", *args],
-        cwd=ROOT,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-
-
-def ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return result
 
 
 def metric_values(run: Path) -> list[tuple[str, str, str, str]]:
@@ -121,13 +101,7 @@ def test_sigkill_then_resume_continues_counters_and_replay(tmp_path: Path):
         "eval.episodes=1",
         f"hydra.run.dir={run}",
     ]
-    proc = subprocess.Popen(
-        [sys.executable, "launch.py", *args],
-        cwd=ROOT,
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = start_launch(*args)
     ckpt = run / "checkpoint.pt"
     deadline = time.monotonic() + 150
     while time.monotonic() < deadline and proc.poll() is None:
@@ -148,20 +122,12 @@ def test_sigkill_then_resume_continues_counters_and_replay(tmp_path: Path):
 
 def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path: Path):
     run = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "launch.py",
-            "experiment=smoke",
-            "train.env_steps=20000",
-            "train.checkpoint_every_updates=100000",
-            f"hydra.run.dir={run}",
-        ],
-        cwd=ROOT,
-        env=ENV,
-        stdout=subprocess.DEVNULL,
+    proc = start_launch(
+        "experiment=smoke",
+        "train.env_steps=20000",
+        "train.checkpoint_every_updates=100000",
+        f"hydra.run.dir={run}",
         stderr=subprocess.PIPE,
-        text=True,
     )
     deadline = time.monotonic() + 150
     # the replay's memmaps appear with the first stored steps (a SIGTERM before them: test_

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import ROBUST, collect, make_agent, slices
+from conftest import ROBUST, collect, compose_cfg, make_agent, slices
 
 from physdreamer.agent import predict_open_loop
 from physdreamer.checkpoint import load_checkpoint, save_checkpoint
@@ -249,17 +249,11 @@ def test_pretraining_saves_the_weight_average_not_the_last_iterate(tmp_path):
     """``pretrain.weight_average``: ``mode=pretrain_dynamics`` (``pretrain``) saves the EMA of
     the iterates, which ``on_update`` feeds after every update: a decay of ~0 saves the last
     iterate (the same run as 0, seeded), 0.5 saves other weights."""
-    from hydra import compose, initialize_config_dir
-
-    from physdreamer.config import CONF_DIR
     from physdreamer.pretrain import pretrain
 
     def saved(decay: float) -> dict[str, torch.Tensor]:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose("config", overrides=[
-                "experiment=smoke", "dynamics=learned", "progress=false",
-                f"pretrain.weight_average={decay}",
-            ])
+        cfg = compose_cfg("experiment=smoke", "dynamics=learned", "progress=false",
+                          f"pretrain.weight_average={decay}")
         return torch.load(pretrain(cfg, tmp_path / str(decay)), weights_only=True)["state_dict"]
 
     last, near_zero, half = saved(0.0), saved(1e-12), saved(0.5)
@@ -277,18 +271,12 @@ def test_pretraining_action_noise_jitters_the_controller_but_not_the_test_sequen
     """``pretrain.action_noise``: the collected scripted actions jitter from step to step (as a
     stochastic actor's do); the Fig. 2 test sequences of a named policy stay what they are
     whatever noise the training data had."""
-    from hydra import compose, initialize_config_dir
-
-    from physdreamer.config import CONF_DIR
     from physdreamer.prediction import fresh_sequences
     from physdreamer.pretrain import collect as collect_pretraining
 
     def cfg(noise: float):
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("config", overrides=[
-                "experiment=smoke", "dynamics=learned", "progress=false",
-                "pretrain.policy=scripted", f"pretrain.action_noise={noise}",
-            ])
+        return compose_cfg("experiment=smoke", "dynamics=learned", "progress=false",
+                           "pretrain.policy=scripted", f"pretrain.action_noise={noise}")
 
     def jitter(noise: float) -> float:
         actions = collect_pretraining(cfg(noise), tmp_path / f"train{noise}", 500, 2, 50)[:500]

@@ -9,7 +9,7 @@ import copy
 import numpy as np
 import pytest
 import torch
-from conftest import ROBUST, make_agent
+from conftest import ROBUST, compose_cfg, make_agent
 from tensordict import TensorDict
 
 from envs.shore_following import distance_reward as simulator_distance_reward
@@ -393,20 +393,14 @@ def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, 
 
 
 def test_held_random_prefill_holds_each_action_and_moves_the_boat(tmp_path):
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
-
     from physdreamer.data import reopen_replay
     from physdreamer.train import train
 
-    root = Path(__file__).resolve().parents[1]
     overrides = ["experiment=smoke", "train.env_steps=1000", "train.prefill_episodes=2",
                  "eval.max_steps=20", "eval.warmup=5", "threads=1", "train.plots=false"]
     speeds = {}
     for hold in (1, 25):
-        with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
-            cfg = compose("config", overrides=[*overrides, f"train.prefill_hold={hold}"])
+        cfg = compose_cfg(*overrides, f"train.prefill_hold={hold}")
         train(cfg, tmp_path / f"hold_{hold}")
         replay = reopen_replay(tmp_path / f"hold_{hold}" / "replay", cfg.train.replay_capacity,
                                cfg.train.seq_len, cfg.train.batch_size)

@@ -6,7 +6,6 @@ nominal it is the plain analytic slot bit for bit; gradients reach the actions."
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,11 +15,11 @@ from conftest import (
     SMALL,
     START_HEADING,
     assert_tracks,
+    compose_cfg,
     held_actions,
     predict,
     simulate,
 )
-from hydra import compose, initialize_config_dir
 
 from envs.robots import Heron, Husky
 from physdreamer import config as schema
@@ -34,7 +33,6 @@ from physdreamer.dynamics.randomised import (
 )
 from physdreamer.imagination import imagine
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
 ROBOTS = ("heron", "husky")
 
 
@@ -242,12 +240,11 @@ def test_gradients_reach_the_actions(robot):
 
 def test_config_option_builds_the_slot_and_checks_its_ranges():
     for robot, kind in (("heron", RandomisedHeronDynamics), ("husky", RandomisedHuskyDynamics)):
-        with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-            cfg = compose("config", overrides=[
-                "dynamics=analytic_randomised", f"robot={robot}", "agent.model.env_stoch=4",
-                "agent.model.env_deter=8", "agent.model.env_hidden=8", "agent.model.cnn_depth=2",
-                "robot.n_beams=64",
-            ])
+        cfg = compose_cfg(
+            "dynamics=analytic_randomised", f"robot={robot}", "agent.model.env_stoch=4",
+            "agent.model.env_deter=8", "agent.model.env_hidden=8", "agent.model.cnn_depth=2",
+            "robot.n_beams=64",
+        )
         schema.validate(cfg)
         agent = build_agent(cfg)
         assert isinstance(agent.dynamics, kind)

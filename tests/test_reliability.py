@@ -10,13 +10,12 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from conftest import compose_cfg, launch, ok, start_launch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torch import nn
@@ -35,7 +34,6 @@ from physdreamer.plots import learning_curves
 from physdreamer.runtime import GracefulStop
 from physdreamer.train import train
 
-ROOT = Path(__file__).resolve().parents[1]
 #: the smoke preset, one episode of training, one short evaluation, one thread
 FAST = (
     "experiment=smoke",
@@ -45,11 +43,6 @@ FAST = (
     "threads=1",
     "logger=csv",
 )
-
-
-def compose_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=list(overrides))
 
 
 def orphan_replay(run: Path) -> Path:
@@ -62,13 +55,7 @@ def orphan_replay(run: Path) -> Path:
 
 def test_resume_of_a_missing_folder_fails_naming_it(tmp_path: Path):
     missing = tmp_path / "no_such_run"
-    result = subprocess.run(
-        [sys.executable, "launch.py", *FAST, "train.plots=false", f"resume={missing}"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=240,
-    )
+    result = launch(*FAST, "train.plots=false", f"resume={missing}")
     assert result.returncode != 0
     assert f"config error: resume={missing}: no such run folder" in result.stderr
     assert not missing.exists(), "a fresh run was started at the typo'd path"
@@ -251,14 +238,7 @@ BLOCKS = (*FAST, "train.env_steps=1500", "train.updates_per_episode=40",
 
 def start_run(run: Path, args: tuple[str, ...] = BLOCKS) -> subprocess.Popen:
     """``launch.py args`` into ``run``, in the background; its stderr is piped."""
-    return subprocess.Popen(
-        [sys.executable, "launch.py", *args, f"hydra.run.dir={run}"],
-        cwd=ROOT,
-        env={**os.environ, "WANDB_MODE": "offline"},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    return start_launch(*args, f"hydra.run.dir={run}", stderr=subprocess.PIPE)
 
 
 def wait_for_checkpoint(run: Path, proc: subprocess.Popen, ready) -> dict:
@@ -278,12 +258,7 @@ def wait_for_checkpoint(run: Path, proc: subprocess.Popen, ready) -> dict:
 
 def resume_and_check_complete(run: Path) -> None:
     """Resume ``run``: it ends with every update done and every evaluation logged, once."""
-    result = subprocess.run(
-        [sys.executable, "launch.py", *BLOCKS, f"resume={run}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "WANDB_MODE": "offline"},
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    ok(launch(*BLOCKS, f"resume={run}"))
     payload = read_checkpoint(run / "checkpoint.pt")
     assert payload["optimizers"]["learner"]["num_updates"] == 120
     assert payload["counters"]["updates_owed"] == 0 and payload["counters"]["eval_owed"] == 0
@@ -333,12 +308,7 @@ def test_a_sigterm_before_the_first_steps_are_stored_stops_cleanly_and_resume_tr
     assert proc.returncode == 143 and "Traceback" not in err, err[-2000:]
     assert "stopped by SIGTERM at 0 env steps" in err and f"resume={run}" in err
     assert not (run / "checkpoint.pt").exists()
-    result = subprocess.run(
-        [sys.executable, "launch.py", *FAST, f"resume={run}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "WANDB_MODE": "offline"},
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    ok(launch(*FAST, f"resume={run}"))
     assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 500
 
 
@@ -360,12 +330,7 @@ def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
     """Same metrics, to the last digit, with a SIGTERM and a resume in the middle (one thread;
     each episode's env is seeded from ``seed + episodes``, the RNG states are checkpointed)."""
     whole = tmp_path / "whole"
-    result = subprocess.run(
-        [sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={whole}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "WANDB_MODE": "offline"},
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    ok(launch(*BLOCKS, f"hydra.run.dir={whole}"))
     run = tmp_path / "stopped"
     proc = start_run(run)
     wait_for_checkpoint(run, proc, lambda p: 0 < p["counters"]["updates_owed"] < 40)
@@ -383,50 +348,32 @@ def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
 
 def test_a_resume_with_other_settings_is_refused_and_leaves_the_run_untouched(tmp_path: Path):
     run = tmp_path / "run"
-    launch = [sys.executable, "launch.py", *FAST, "train.plots=false"]
-    env = {**os.environ, "WANDB_MODE": "offline"}
-    first = subprocess.run([*launch, f"hydra.run.dir={run}"], cwd=ROOT, env=env,
-                           capture_output=True, text=True, timeout=240)
-    assert first.returncode == 0, first.stderr[-2000:]
+    args = (*FAST, "train.plots=false")
+    ok(launch(*args, f"hydra.run.dir={run}"))
     files = {f.name: f.read_bytes() for f in (run / ".hydra").glob("*.yaml")}
     for overrides, named in ((["robot=husky"], "robot.name='husky' (run: 'heron')"),
                              (["perturbation=current"], "perturbation.name='current'"),
                              (["agent.model.horizon=4"], "agent.model.horizon=4 (run: 5)")):
-        refused = subprocess.run([*launch, *overrides, f"resume={run}"], cwd=ROOT, env=env,
-                                 capture_output=True, text=True, timeout=240)
+        refused = launch(*args, *overrides, f"resume={run}")
         assert refused.returncode != 0
         assert "with settings that differ from the run's" in refused.stderr, refused.stderr
         assert named in refused.stderr
         assert {f.name: f.read_bytes() for f in (run / ".hydra").glob("*.yaml")} == files
-    longer = subprocess.run([*launch, "train.env_steps=1000", f"resume={run}"], cwd=ROOT,
-                            env=env, capture_output=True, text=True, timeout=240)
-    assert longer.returncode == 0, longer.stderr[-2000:]  # going on for longer is a resume
+    ok(launch(*args, "train.env_steps=1000", f"resume={run}"))  # going on longer: a resume
     assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 1000
 
 
 def test_resume_alone_continues_the_run_with_its_own_settings(tmp_path: Path):
     """The run's preset, group option and overrides come back without being repeated; a
     resumable change (a longer run) lands in its config for the next resume."""
-    run, env = tmp_path / "run", {**os.environ, "WANDB_MODE": "offline"}
-    first = subprocess.run(
-        [sys.executable, "launch.py", *FAST, "train.plots=false", "dynamics=analytic",
-         "agent.model.gamma=0.9", f"hydra.run.dir={run}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
-    )
-    assert first.returncode == 0, first.stderr[-2000:]
+    run = tmp_path / "run"
+    ok(launch(*FAST, "train.plots=false", "dynamics=analytic", "agent.model.gamma=0.9",
+              f"hydra.run.dir={run}"))
     overrides = (run / ".hydra" / "overrides.yaml").read_bytes()
-    again = subprocess.run(  # finished: the run's 500 steps, not the default preset's 40,000
-        [sys.executable, "launch.py", f"resume={run}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
-    )
-    assert again.returncode == 0, again.stderr[-2000:]
+    ok(launch(f"resume={run}"))  # finished: the run's 500 steps, not the default's 40,000
     assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 500
     assert OmegaConf.load(run / ".hydra" / "config.yaml").train.env_steps == 500
-    resumed = subprocess.run(
-        [sys.executable, "launch.py", "threads=1", "train.env_steps=1000", f"resume={run}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
-    )
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    ok(launch("threads=1", "train.env_steps=1000", f"resume={run}"))
     assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 1000
     config = OmegaConf.load(run / ".hydra" / "config.yaml")
     assert config.agent.model.gamma == 0.9 and config.agent.model.horizon == 5  # smoke's
@@ -447,16 +394,13 @@ def test_ten_random_sigkills_leave_the_run_as_if_it_had_never_stopped(tmp_path: 
     import random
 
     rng = random.Random(0)
-    env = {**os.environ, "WANDB_MODE": "offline"}
     whole = tmp_path / "whole"
-    subprocess.run([sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={whole}"],
-                   cwd=ROOT, env=env, capture_output=True, timeout=300, check=True)
+    ok(launch(*BLOCKS, f"hydra.run.dir={whole}"))
     run = tmp_path / "killed"
-    command = [sys.executable, "launch.py", *BLOCKS, f"hydra.run.dir={run}"]
+    command = (*BLOCKS, f"hydra.run.dir={run}")
     kills = 0
     while kills < 10:
-        proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+        proc = start_launch(*command)
         time.sleep(rng.uniform(2.0, 12.0))
         if proc.poll() is not None:  # finished before the kill: nothing left to interrupt
             break
@@ -464,7 +408,7 @@ def test_ten_random_sigkills_leave_the_run_as_if_it_had_never_stopped(tmp_path: 
         proc.wait()
         kills += 1
         if (run / ".hydra").is_dir():
-            command = [sys.executable, "launch.py", *BLOCKS, "resume_fresh=true", f"resume={run}"]
+            command = (*BLOCKS, "resume_fresh=true", f"resume={run}")
     assert kills >= 5, "the run finished too early for the test to mean anything"
     resume_and_check_complete(run)
 
@@ -493,17 +437,13 @@ def test_a_full_disk_stops_the_run_cleanly_and_it_resumes_once_there_is_room(tmp
     try:
         run = disk / "run"
         args = [*FAST, "train.env_steps=6000", "train.plots=false", "train.disk_reserve_mb=3"]
-        env = {**os.environ, "WANDB_MODE": "offline"}
-        full = subprocess.run([sys.executable, "launch.py", *args, f"hydra.run.dir={run}"],
-                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        full = launch(*args, f"hydra.run.dir={run}")
         assert full.returncode == 1, (full.returncode, full.stderr[-2000:])  # not -7 (SIGBUS)
         assert "disk full: only" in full.stderr and "checkpoint is intact" in full.stderr
         stopped = read_checkpoint(run / "checkpoint.pt")["counters"]
         assert 0 < stopped["env_steps"] < 6000
         subprocess.run(["mount", "-o", "remount,size=64m", str(disk)], check=True)
-        resumed = subprocess.run([sys.executable, "launch.py", *args, f"resume={run}"],
-                                 cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-        assert resumed.returncode == 0, resumed.stderr[-2000:]
+        ok(launch(*args, f"resume={run}"))
         assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 6000
     finally:
         subprocess.run(["umount", str(disk)], capture_output=True)

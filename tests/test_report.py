@@ -6,17 +6,14 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import matplotlib.image
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
+from conftest import compose_cfg, launch, ok
 from omegaconf import OmegaConf
 
 from physdreamer.config import ReportConf, validate
@@ -34,8 +31,6 @@ from physdreamer.report import (
     write_report,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "HYDRA_FULL_ERROR": "0", "OMP_NUM_THREADS": "1"}
 #: one episode of training, a 60-step evaluation, one thread
 FAST = (
     "experiment=smoke",
@@ -47,19 +42,6 @@ FAST = (
     "train.plots=false",
 )
 GROUP = "physdreamer"
-
-
-def launch(*args: str) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        [sys.executable, "launch.py", *args],
-        cwd=ROOT,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=240,
-    )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return result
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -75,25 +57,20 @@ def assert_picture(path: Path) -> None:
     assert len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 20
 
 
-def compose_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=list(overrides))
-
-
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory) -> Path:
     """``root/runs/h{5,4}/s{0,1}``: horizons 5 and 4 (seeds 0, 1) trained under nominal, the
     horizon-5 runs evaluated by ``mode=eval`` under damping_x2 too; ``root/transfer/s0``: the
     Heron h5/s0 run transferred to the Husky. Hydra's own job folders lie inside ``root``."""
     root = tmp_path_factory.mktemp("report")
-    launch(
+    ok(launch(
         "-m",
         *FAST,
         "seed=0,1",
         "agent.model.horizon=5,4",
         f"hydra.sweep.dir={root}/runs",
         "hydra.sweep.subdir=h${agent.model.horizon}/s${seed}",
-    )
+    ))
     for seed in (0, 1):  # mode=eval in this process (launch.py calls the same function)
         cfg = compose_cfg(
             "mode=eval",
@@ -105,7 +82,7 @@ def folder(tmp_path_factory) -> Path:
         )
         validate(cfg)
         evaluate_run(cfg, root / "eval_job")
-    launch(
+    ok(launch(
         *FAST,
         "mode=transfer",
         "transfer=heron_to_husky",
@@ -114,7 +91,7 @@ def folder(tmp_path_factory) -> Path:
         "dynamics=analytic",
         f"transfer.source_run={root}/runs/h5/s0",
         f"hydra.run.dir={root}/transfer/s0",
-    )
+    ))
     return root
 
 
@@ -122,7 +99,7 @@ def folder(tmp_path_factory) -> Path:
 def main_report(folder: Path) -> tuple[Path, str]:
     """``python launch.py mode=report report.dir=root/runs/h5``: the folder and its stdout."""
     main = folder / "runs" / "h5"
-    result = launch("mode=report", f"report.dir={main}", f"hydra.run.dir={folder}/report_job")
+    result = ok(launch("mode=report", f"report.dir={main}", f"hydra.run.dir={folder}/report_job"))
     return main, result.stdout
 
 

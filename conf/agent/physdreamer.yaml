@@ -31,7 +31,9 @@ model:
   distance_reward: learned      # learned | head (a head learns the distance, r_distance computed)
   distance_head: null           # mse | symlog | twohot | twohot_linear (null: as reward_head)
   distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
-  reward_input: env_and_dyn     # or env_and_x: transfer then needs no reward retraining
+  reward_input: env_and_dyn     # or env_and_x: transfer then keeps the reward head (no retraining).
+                                # With velocity_reward=analytic and distance_reward=head (the CPU
+                                # presets) imagination does not read the reward head at all
   x_hat_timing: previous        # previous (paper Eq. 3) | current
   horizon: 15
   gamma: 0.97
