@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- velocity_reward=learned
+- agent.model.reward_input=env_and_x
