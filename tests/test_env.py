@@ -43,20 +43,13 @@ def test_gymnasium_check_env(env_id):
 @pytest.mark.parametrize("env_id", ENV_IDS.values())
 def test_torchrl_gym_env_passes_check_env_specs(env_id):
     torchrl_gym = pytest.importorskip("torchrl.envs.libs.gym")
-    from torchrl.data import Composite, Unbounded
     from torchrl.envs.gym_like import default_info_dict_reader
     from torchrl.envs.utils import check_env_specs
 
+    from physdreamer.environment import INFO_SPEC
+
     env = torchrl_gym.GymEnv(env_id, lake="evaluation", n_beams=64)
-    spec = Composite(
-        reward_distance=Unbounded(()),
-        reward_velocity=Unbounded(()),
-        distance=Unbounded(()),
-        collision=Unbounded(()),
-        pose=Unbounded((3,)),
-        shape=(),
-    )
-    env.set_info_dict_reader(default_info_dict_reader(list(spec.keys()), spec=spec))
+    env.set_info_dict_reader(default_info_dict_reader(list(INFO_SPEC.keys()), spec=INFO_SPEC))
     check_env_specs(env, seed=0)
     rollout = env.rollout(5)
     assert rollout["laser"].shape == (5, 64) and rollout["proprio"].shape == (5, 3)

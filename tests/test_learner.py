@@ -93,7 +93,7 @@ def test_transfer_mode_keeps_the_environment_model(train_reward, sim_batch, tmp_
 
 @pytest.mark.parametrize("reward_input", ["env_and_dyn", "env_and_x"])
 def test_transfer_copies_the_environment_model_and_the_reward_head_only_on_env_and_x(
-    reward_input, tmp_path
+    reward_input,
 ):
     """The reward head of ``[S_env, x]`` reads nothing robot-specific, so robot A keeps B's;
     one of ``[S_env, S_dyn]`` is retrained. The target's dynamics, actor and value stay its own."""
