@@ -70,7 +70,8 @@ BOOKKEEPING = (
     "train.checkpoint_every_updates",
     "transfer.source_run",  # paths: one per source or online run, i.e. per seed
     "transfer.online_run",
-    "dynamics.checkpoint",
+    "dynamics.checkpoint",  # a frozen slot's file, one per seed; its model node's copy too
+    "dynamics.model.checkpoint",
     "eval.conditions",  # what a run was evaluated under after training: its conditions
     "transfer_comparison",  # the steps of the Fig. 5 orchestrator, not what a step trained
 )

@@ -313,6 +313,22 @@ def test_groups_of_agents_slots_and_training_perturbations(tmp_path: Path):
     }
 
 
+def test_frozen_runs_of_several_seeds_pool_although_each_has_its_own_checkpoint(tmp_path: Path):
+    """Each seed's frozen slot is its own pretrained file (the Fig. 5 preset's ``dynamics/``):
+    the path is bookkeeping, in ``dynamics.checkpoint`` and in the model node that copies it."""
+    frozen = ("agent=physdreamer", "dynamics=frozen")
+    runs = {
+        f"s{seed}": (*frozen, f"seed={seed}", f"dynamics.checkpoint=/runs/s{seed}/dynamics.pt")
+        for seed in (0, 1)
+    }
+    runs["analytic"] = ("agent=physdreamer", "dynamics=analytic")
+    evaluated = {name: ["nominal"] for name in runs}
+    assert group_names(tmp_path, runs, evaluated) == {
+        "physdreamer[dynamics=frozen]",
+        "physdreamer[dynamics=analytic]",
+    }
+
+
 def test_a_folder_without_run_folders_is_a_clear_error(tmp_path: Path):
     (tmp_path / "job" / ".hydra").mkdir(parents=True)  # a job folder is no run folder
     (tmp_path / "job" / ".hydra" / "config.yaml").write_text("mode: report\n")
