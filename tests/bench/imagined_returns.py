@@ -7,6 +7,12 @@ the world model is what prefers it.
 
     python tests/bench/imagined_returns.py outputs/<run> [--seed 0] [--imagine-env mean]
         [--starts scripted|actor] [--train-actor 300 --train-on replay|recent|starts]
+        [--scale 0.8]
+
+A transfer run (``mode=transfer``) is read as :func:`physdreamer.transfer.transfer` built it:
+its source run's architecture and replay, its own robot and dynamics slot. ``--scale`` adds the
+actor's mode times each factor: for the Husky (speed and yaw-rate commands) the same path at
+that fraction of the speed, i.e. whether the model prefers a slower policy than the actor's.
 
 ``--train-actor N`` first trains the actor alone for ``N`` updates on the run's replay (world
 model and value fixed, the learner's own actor step): whether the actor reaches the best
@@ -29,6 +35,7 @@ from physdreamer.data import recent_replay, reopen_replay, sample_slices
 from physdreamer.environment import scripted_policy
 from physdreamer.learner import Learner
 from physdreamer.losses import ActorLoss
+from physdreamer.report import effective_config
 from physdreamer.train import RECURRENT_KEYS, Run, evaluation_env
 from physdreamer.world_model import TARGET_DISTANCE, distance_reward, velocity_reward
 
@@ -61,14 +68,15 @@ class ConstantActor(nn.Module):
 
 
 class ModeActor(ConstantActor):
-    """The actor's deterministic action (its ``mode``, what the evaluation runs)."""
+    """The actor's deterministic action (its ``mode``, what the evaluation runs), times
+    ``scale``."""
 
-    def __init__(self, actor: nn.Module) -> None:
+    def __init__(self, actor: nn.Module, scale: float = 1.0) -> None:
         nn.Module.__init__(self)
-        self.actor = actor
+        self.actor, self.scale = actor, scale
 
     def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
-        return self.actor.mode(feature)
+        return self.scale * self.actor.mode(feature)
 
 
 def evaluation_slices(cfg, agent, policy: str, slices: int = 8, length: int = 50):
@@ -124,17 +132,20 @@ def main() -> None:
                         help="the newest replay steps that --train-on recent samples")
     parser.add_argument("--actor-lr", type=float, default=None,
                         help="its learning rate (default: the run's learner.actor_lr)")
+    parser.add_argument("--scale", type=float, nargs="+", default=[],
+                        help="also the actor's mode times each of these factors")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
     run = Run(args.run_dir)
-    cfg = run_folder_config(run.root)
+    cfg = effective_config(run_folder_config(run.root))
+    replay_run = Run(cfg.transfer.source_run) if cfg.mode == "transfer" else run
     agent = build_agent(cfg)
     load_checkpoint(
         run.checkpoint, modules={"agent": agent}, expected_meta=checkpoint_meta(cfg),
         restore_rng=False,
     )
     t, model = cfg.train, agent.world_model
-    replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+    replay = reopen_replay(replay_run.replay, t.replay_capacity, t.seq_len, t.batch_size)
     batch = (sample_slices(replay) if args.starts == "replay"
              else evaluation_slices(cfg, agent, args.starts))
     if args.train_actor:
@@ -160,6 +171,7 @@ def main() -> None:
               "| last imagined x_hat |")
         print("|---|---|---|---|---|---|---|")
         actors = {"actor (sampled)": agent.actor, "actor (mode)": ModeActor(agent.actor)}
+        actors |= {f"actor (mode) × {k}": ModeActor(agent.actor, k) for k in args.scale}
         actors |= {name: ConstantActor(action) for name, action in CONSTANT_ACTIONS.items()}
         for name, actor in actors.items():
             actor_loss = ActorLoss(
