@@ -1,0 +1,9 @@
+- seed=0
+- threads=1
+- progress=false
+- dynamics=frozen
+- dynamics.checkpoint=pretrain
+- pretrain.env_steps=100000
+- pretrain.updates=9000
+- pretrain.action_noise=0.075
+- pretrain.weight_average=0.999
