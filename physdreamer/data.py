@@ -22,13 +22,19 @@ last stored step as truncated so that no slice joins it to the first episode aft
 The memmap files are written in place as data arrive, but the number of valid rows and the
 write cursor are only persisted by :func:`save_replay`; call it together with the checkpoint so
 that replay and counters describe the same moment. Rows written after the last save are
-overwritten after a restart.
+overwritten after a restart. TorchRL rewrites the small metadata files in place, so a kill
+during a save can leave them torn; each save first copies the previous save's metadata to
+``folder/previous/``, and :func:`reopen_replay` falls back to it when the current one is torn
+or ahead of the checkpoint (``writes``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import pickle
+import shutil
 from pathlib import Path
 
 import torch
@@ -42,6 +48,9 @@ END_KEYS: tuple[tuple[str, str], ...] = (
     ("next", "truncated"),
 )
 STORAGE_DIR = "storage"
+PREVIOUS_DIR = "previous"
+#: what a torn metadata file raises inside ``rb.loads``
+TORN = (ValueError, KeyError, OSError, EOFError, pickle.UnpicklingError)
 
 
 def _build_replay(
@@ -85,8 +94,11 @@ def make_replay(
 
 
 def save_replay(rb: TensorDictReplayBuffer) -> Path:
-    """Persist the valid length and write cursor of a replay made here; returns its folder."""
+    """Persist the valid length and write cursor of a replay made here; returns its folder.
+    The metadata it replaces is kept in ``folder/previous/`` first."""
     folder = Path(rb.storage.scratch_dir).parent
+    if (folder / STORAGE_DIR / "storage_metadata.json").exists():
+        _copy_metadata(folder, folder / PREVIOUS_DIR)
     rb.dumps(folder)
     return folder
 
@@ -98,25 +110,81 @@ def reopen_replay(
     batch_size: int = 16,
     *,
     prefetch: int | None = None,
+    writes: int | None = None,
 ) -> TensorDictReplayBuffer:
     """The replay saved in ``folder`` by :func:`save_replay`, ready to sample and extend.
 
     The data stay in place (no copy); extending continues at the saved cursor. The last stored
     step is marked truncated (the restart ended its episode). ``capacity`` must be the one the
-    replay was made with.
+    replay was made with. ``writes``: the write count the caller's checkpoint saw; a save that
+    is torn (killed mid-write) or ahead of it gives way to the previous save, which is then
+    restored in place.
     """
     folder = Path(folder)
     if not (folder / STORAGE_DIR / "storage_metadata.json").exists():
         raise FileNotFoundError(f"no saved replay in {folder} (save_replay was never called)")
+    try:
+        rb = _load_replay(folder, capacity, slice_len, batch_size, prefetch, writes)
+    except DamagedReplay:
+        raise
+    except TORN as error:
+        previous = folder / PREVIOUS_DIR
+        if not (previous / STORAGE_DIR / "storage_metadata.json").exists():
+            raise ValueError(
+                f"the replay metadata in {folder} is unusable ({error}) and no previous save is "
+                "kept; start over with resume_fresh=true"
+            ) from error
+        _copy_metadata(previous, folder)
+        rb = _load_replay(folder, capacity, slice_len, batch_size, prefetch, writes)
+        print(
+            f"[physdreamer] replay {folder}: the last save was unusable ({error}); "
+            f"reopened the one before, {len(rb)} steps"
+        )
+    if len(rb):
+        _truncate_last_step(rb)
+    return rb
+
+
+def _load_replay(
+    folder: Path,
+    capacity: int,
+    slice_len: int,
+    batch_size: int,
+    prefetch: int | None,
+    writes: int | None,
+) -> TensorDictReplayBuffer:
+    """The replay saved in ``folder``; raises one of :data:`TORN` if its metadata is torn or
+    does not match ``writes``, :class:`DamagedReplay` if its data are damaged."""
     _check_memmap_sizes(folder / STORAGE_DIR)
     rb = _build_replay(folder, capacity, slice_len, batch_size, prefetch)
     rb.loads(folder)
     stored_capacity = rb.storage._storage.shape[0]
     if stored_capacity != capacity:
-        raise ValueError(f"replay in {folder} has capacity {stored_capacity}, not {capacity}")
-    if len(rb):
-        _truncate_last_step(rb)
+        raise DamagedReplay(f"replay in {folder} has capacity {stored_capacity}, not {capacity}")
+    if len(rb) != min(rb.write_count, capacity):
+        raise ValueError(f"its length {len(rb)} and write count {rb.write_count} disagree")
+    if writes is not None and rb.write_count != writes:
+        raise ValueError(f"it holds {rb.write_count} writes, the checkpoint {writes}")
     return rb
+
+
+def _copy_metadata(source: Path, target: Path) -> None:
+    """Copy the metadata files of the replay in ``source`` (all but the memmap data) to
+    ``target``, each by an atomic rename, so a kill leaves every file old or new, never torn."""
+    for file in source.rglob("*"):
+        relative = file.relative_to(source)
+        skip = file.suffix in (".memmap", ".tmp") or relative.parts[0] == PREVIOUS_DIR
+        if skip or file.is_dir():
+            continue
+        destination = target / relative
+        destination.parent.mkdir(parents=True, exist_ok=True)
+        temporary = destination.with_name(f".{destination.name}.tmp")
+        shutil.copyfile(file, temporary)
+        os.replace(temporary, destination)
+
+
+class DamagedReplay(ValueError):
+    """Replay data that no earlier save can mend (truncated data, another capacity)."""
 
 
 def _check_memmap_sizes(storage: Path) -> None:
@@ -137,7 +205,7 @@ def _check_memmap_sizes(storage: Path) -> None:
                 size = file.stat().st_size if file.exists() else -1
                 if size != expected:
                     found = "missing" if size < 0 else f"{size} bytes"
-                    raise ValueError(
+                    raise DamagedReplay(
                         f"replay file {file} is {found}, its metadata says {expected} bytes: "
                         "the replay is truncated or damaged. Restore it, or discard it and "
                         "start afresh with resume_fresh=true"

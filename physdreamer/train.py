@@ -228,7 +228,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
             optimizers={"learner": learner},
             expected_meta=meta,
         )["counters"]
-        replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+        replay = reopen_replay(
+            run.replay, t.replay_capacity, t.seq_len, t.batch_size,
+            writes=counters.get("replay_writes"),  # None in older checkpoints: unchecked
+        )
         print(
             f"[physdreamer] resumed {run.root} at {counters['env_steps']} env steps, "
             f"{learner.num_updates} updates, {len(replay)} replay steps"
@@ -250,6 +253,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
             return
         wall()
         save_replay(replay)
+        counters["replay_writes"] = replay.write_count
         counters["metrics_rows"] = logger.rows
         save_checkpoint(
             run.checkpoint,

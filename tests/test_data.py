@@ -175,3 +175,48 @@ def test_check_finite_names_the_key():
     batch["laser"][3, 5] = float("inf")
     with pytest.raises(ValueError, match=r"'laser'.*0 NaN, 1 inf"):
         check_finite(batch)
+
+
+@pytest.mark.parametrize("torn", ["writer/metadata.json", "storage/storage_metadata.json",
+                                  "storage/meta.json", "prefetch.pkl"])
+def test_a_save_torn_by_a_kill_gives_way_to_the_one_before(tmp_path, torn):
+    folder = tmp_path / "replay"
+    rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    rb.extend(episode_steps(0, 200))
+    save_replay(rb)
+    rb.extend(episode_steps(1, 100))
+    save_replay(rb)
+    (folder / torn).write_bytes((folder / torn).read_bytes()[:7])  # killed mid-write
+    del rb
+
+    reopened = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    assert len(reopened) == reopened.write_count == 200, "not the save before the torn one"
+    assert reopened.storage[:200]["episode"].eq(0).all()
+    assert reopened.storage[199]["next", "truncated"].item()
+    again = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    assert len(again) == 200, "the earlier save was not restored in place"
+
+
+def test_a_save_ahead_of_the_checkpoint_gives_way_to_the_one_it_saw(tmp_path):
+    """A kill between the replay's save and the checkpoint's: the checkpoint saw 200 writes."""
+    folder = tmp_path / "replay"
+    rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    rb.extend(episode_steps(0, 200))
+    save_replay(rb)
+    rb.extend(episode_steps(1, 100))
+    save_replay(rb)
+    del rb
+    assert len(reopen_replay(folder, 1000, SLICE, BATCH, writes=300)) == 300
+    assert len(reopen_replay(folder, 1000, SLICE, BATCH, writes=200)) == 200
+    with pytest.raises(ValueError, match="holds 200 writes, the checkpoint 300"):
+        reopen_replay(folder, 1000, SLICE, BATCH, writes=300)  # 300 is gone now
+
+
+def test_a_torn_first_save_is_refused_naming_the_way_out(tmp_path):
+    folder = tmp_path / "replay"
+    rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+    rb.extend(episode_steps(0, 200))
+    save_replay(rb)
+    (folder / "writer" / "metadata.json").write_text("{")
+    with pytest.raises(ValueError, match="no previous save is kept; start over with resume_fresh"):
+        reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)

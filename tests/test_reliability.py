@@ -326,6 +326,22 @@ def test_a_disk_without_room_for_an_episode_stops_the_run_before_it_writes(tmp_p
     assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"]["env_steps"] == 1500
 
 
+def test_a_replay_saved_after_its_checkpoint_resumes_at_the_checkpoint(tmp_path: Path):
+    """A kill between the replay's save and the checkpoint's leaves the replay one batch
+    ahead; the resume reopens the save the checkpoint saw, so no steps are stored twice."""
+    cfg = compose_cfg(*FAST, "train.env_steps=500", "train.plots=false")
+    t = cfg.train
+    train(cfg, tmp_path)
+    replay = reopen_replay(tmp_path / "replay", t.replay_capacity, t.seq_len, t.batch_size)
+    replay.extend(replay.storage[:500].clone())  # the batch whose checkpoint the kill prevented
+    save_replay(replay)
+    del replay
+    train(compose_cfg(*FAST, "train.env_steps=1000", "train.plots=false"), tmp_path)
+    replay = reopen_replay(tmp_path / "replay", t.replay_capacity, t.seq_len, t.batch_size)
+    assert replay.write_count == 1000, "the orphaned batch was kept"
+    assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"]["replay_writes"] == 1000
+
+
 def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
     """Same metrics, to the last digit, with a SIGTERM and a resume in the middle (one thread;
     each episode's env is seeded from ``seed + episodes``, the RNG states are checkpointed)."""
