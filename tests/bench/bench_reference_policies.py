@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import RandomPolicy
 
@@ -45,6 +46,7 @@ def main() -> None:
             }
             for name, policy in policies.items():
                 env.set_seed(10_000)
+                torch.manual_seed(0)  # the random policy draws from torch's global generator
                 s = evaluate(env, policy, episodes=args.episodes, max_steps=500, warmup=50)
                 print(
                     f"{robot:6s} {perturbation:20s} {name:9s} {s['reward_distance_mean']:7.3f} "
