@@ -135,7 +135,13 @@ def reopen_replay(
                 "kept; start over with resume_fresh=true"
             ) from error
         _copy_metadata(previous, folder)
-        rb = _load_replay(folder, capacity, slice_len, batch_size, prefetch, writes)
+        try:
+            rb = _load_replay(folder, capacity, slice_len, batch_size, prefetch, writes)
+        except TORN as before:
+            raise ValueError(
+                f"the replay in {folder}: neither its last save ({error}) nor the one before "
+                f"({before}) is usable; start over with resume_fresh=true"
+            ) from before
         print(
             f"[physdreamer] replay {folder}: the last save was unusable ({error}); "
             f"reopened the one before, {len(rb)} steps"

@@ -177,17 +177,21 @@ def test_check_finite_names_the_key():
         check_finite(batch)
 
 
-@pytest.mark.parametrize("torn", ["writer/metadata.json", "storage/storage_metadata.json",
-                                  "storage/meta.json", "prefetch.pkl"])
-def test_a_save_torn_by_a_kill_gives_way_to_the_one_before(tmp_path, torn):
-    folder = tmp_path / "replay"
+def saved_twice(folder) -> None:
+    """A replay in ``folder`` saved after 200 steps, then after 300."""
     rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
     rb.extend(episode_steps(0, 200))
     save_replay(rb)
     rb.extend(episode_steps(1, 100))
     save_replay(rb)
+
+
+@pytest.mark.parametrize("torn", ["writer/metadata.json", "storage/storage_metadata.json",
+                                  "storage/meta.json", "prefetch.pkl"])
+def test_a_save_torn_by_a_kill_gives_way_to_the_one_before(tmp_path, torn):
+    folder = tmp_path / "replay"
+    saved_twice(folder)
     (folder / torn).write_bytes((folder / torn).read_bytes()[:7])  # killed mid-write
-    del rb
 
     reopened = reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
     assert len(reopened) == reopened.write_count == 200, "not the save before the torn one"
@@ -200,15 +204,11 @@ def test_a_save_torn_by_a_kill_gives_way_to_the_one_before(tmp_path, torn):
 def test_a_save_ahead_of_the_checkpoint_gives_way_to_the_one_it_saw(tmp_path):
     """A kill between the replay's save and the checkpoint's: the checkpoint saw 200 writes."""
     folder = tmp_path / "replay"
-    rb = make_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
-    rb.extend(episode_steps(0, 200))
-    save_replay(rb)
-    rb.extend(episode_steps(1, 100))
-    save_replay(rb)
-    del rb
+    saved_twice(folder)
     assert len(reopen_replay(folder, 1000, SLICE, BATCH, writes=300)) == 300
     assert len(reopen_replay(folder, 1000, SLICE, BATCH, writes=200)) == 200
-    with pytest.raises(ValueError, match="holds 200 writes, the checkpoint 300"):
+    with pytest.raises(ValueError, match="neither its last save .* holds 200 writes, the "
+                       "checkpoint 300.*resume_fresh=true"):
         reopen_replay(folder, 1000, SLICE, BATCH, writes=300)  # 300 is gone now
 
 
