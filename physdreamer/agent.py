@@ -81,6 +81,7 @@ class _Agent(nn.Module):
         gamma: float = 0.97,
         lmbda: float = 0.95,
         imagine_subsample: int | None = None,
+        start_temperature: float | None = None,
         imagine_env: str = "sample",
         entropy_scale: float = 0.0,
         return_norm: bool = False,
@@ -171,7 +172,7 @@ class _Agent(nn.Module):
         self.dynamics_kl = KLOptions(free_nats_dyn, kl_free_mode, kl_balance)
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
-        self.imagine_subsample = imagine_subsample
+        self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
         if imagine_env not in IMAGINE_ENV:
             raise ValueError(f"imagine_env must be one of {list(IMAGINE_ENV)}, got {imagine_env!r}")
         self.env_sample = imagine_env == "sample"
@@ -200,6 +201,7 @@ class _Agent(nn.Module):
                 gamma=self.gamma,
                 lmbda=self.lmbda,
                 imagine_subsample=self.imagine_subsample,
+                start_temperature=self.start_temperature,
                 entropy_scale=self.entropy_scale,
                 slow_value=self.slow_value,
                 return_scale=self.return_scale,

@@ -130,7 +130,7 @@ class Learner:
             metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
         actor_metrics, trajectory = self.update_actor(latents)
         metrics.update(actor_metrics)
-        metrics.update(self.update_value(trajectory, self.replay_returns(batch, latents)))
+        metrics.update(self.update_value(trajectory, self.replay_returns(latents)))
         return _to_floats(metrics)
 
     def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
@@ -166,16 +166,14 @@ class Learner:
         grad_norm = self._step("actor", losses["loss_actor"], retain_graph=True)
         return dict(losses.items()) | {"grad_norm_actor": grad_norm}, trajectory
 
-    def replay_returns(self, batch: TensorDict, latents: TensorDict) -> TensorDict | None:
+    def replay_returns(self, latents: TensorDict) -> TensorDict | None:
         """What the replay value loss reads (``ValueLoss.forward``'s ``replay [B, T + 1]``)
-        from ``batch [B, T]`` and its latents; None when the agent has no such loss."""
+        from the world-model pass's latents; None when the agent has no such loss."""
         if not self.value_loss.replay_scale > 0:
             return None
-        reward = batch.get(self.world_model_loss.tensor_keys.next_reward)
-        reward = reward.reshape(*batch.batch_size, 1)
         return TensorDict(
             feature=self.agent.world_model.feature(latents),
-            reward=torch.cat([torch.zeros_like(reward[:, :1]), reward], 1),
+            reward=latents["reward"],
             keep=latents["keep"],
             batch_size=latents.batch_size,
         )

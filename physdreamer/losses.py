@@ -183,7 +183,8 @@ class WorldModelLoss(LossModule):
     gradient) for the reward input and the imagination starts. ``train_env_model=False``
     (transfer): the encoder, the environment RSSM and the decoder run without gradient and only
     the reward term can train (its head). Returns ``(losses, latents)`` with ``latents`` the
-    detached :meth:`WorldModel.observe` output ``[B, T + 1]``.
+    detached :meth:`WorldModel.observe` output ``[B, T + 1]`` plus ``"reward"``, the observed
+    reward on arriving at each latent (``r_k`` at ``k``, 0 at ``k = 0``).
     """
 
     @dataclass
@@ -246,7 +247,10 @@ class WorldModelLoss(LossModule):
             losses["loss_model_distance"] = (nll * mask).sum() / mask.sum()
             if self.distance_overshoot:
                 losses["loss_model_overshoot"] = self._overshoot(latents, distance)
-        return losses, latents.detach()
+        reward = batch.get(("next", "reward")).reshape(*mask.shape, 1)
+        latents = latents.detach()
+        latents.set("reward", torch.cat([torch.zeros_like(reward[:, :1]), reward], 1))
+        return losses, latents
 
     def _overshoot(self, latents: TensorDict, distance: torch.Tensor) -> torch.Tensor:
         """Distance NLL along the open-loop environment prior (``WorldModel.open_loop_env``),
@@ -328,20 +332,24 @@ class ActorLoss(LossModule):
     """Actor objective through imagined trajectories: ``-mean(discount * R_lambda / S) -
     entropy_scale * mean(discount * H[pi])`` (Dreamer v1: ``S = 1``, no entropy term).
 
-    Starts: every posterior latent ``k = 1..T`` of the world-model pass (``B x T`` of them, or a
-    random ``imagine_subsample`` of them). With ``H`` imagined latents ``s_1..s_H``, reward and
-    value are the heads' means on them, ``R`` (:func:`lambda_return`) covers ``s_1..s_{H-1}``
-    bootstrapped with ``v(s_H)``, and ``discount = gamma^t``. ``slow_value`` (an EMA copy of the
-    value, DreamerV2's slow target), if given, supplies the values in ``R``. ``return_scale``
-    (a :class:`PercentileScale`), if given, divides ``R`` by DreamerV3's ``max(1, P95 - P5)``.
-    The world model (dynamics slot included) is held out of the graph: gradients flow through it
-    and none lands in it. The value head is not held out, so that :class:`ValueLoss` reuses its
-    raw outputs instead of running it again: differentiate ``loss_actor`` w.r.t. the actor's
-    parameters only (the learner does, with ``torch.autograd.grad``). Returns ``(losses,
-    trajectory [N, H - 1])`` with ``"feature"``, ``"reward"`` (predicted), ``"state_value"``
-    (the value head's raw output, attached), ``"lambda_target"`` and ``"discount"``; the losses
-    also hold two diagnostics of the critic: ``imagined_reward`` (mean) and ``value_spread``
-    (the std of the values of the starts: near 0, the value tells no state from another).
+    Starts: every posterior latent ``k = 1..T`` of the world-model pass (``B x T`` of them), or
+    ``imagine_subsample`` of them drawn without replacement: uniformly, or with
+    ``start_temperature`` = tau in proportion to ``exp(r_k / tau)`` of the real reward on
+    arriving there (the latents' ``"reward"``), which weights the actor's training towards the
+    states where the task is being done (the line, for shore following). With ``H`` imagined
+    latents ``s_1..s_H``, reward and value are the heads' means on them, ``R``
+    (:func:`lambda_return`) covers ``s_1..s_{H-1}`` bootstrapped with ``v(s_H)``, and ``discount
+    = gamma^t``. ``slow_value`` (an EMA copy of the value, DreamerV2's slow target), if given,
+    supplies the values in ``R``. ``return_scale`` (a :class:`PercentileScale`), if given,
+    divides ``R`` by DreamerV3's ``max(1, P95 - P5)``. The world model (dynamics slot included)
+    is held out of the graph: gradients flow through it and none lands in it. The value head is
+    not held out, so that :class:`ValueLoss` reuses its raw outputs instead of running it again:
+    differentiate ``loss_actor`` w.r.t. the actor's parameters only (the learner does, with
+    ``torch.autograd.grad``). Returns ``(losses, trajectory [N, H - 1])`` with ``"feature"``,
+    ``"reward"`` (predicted), ``"state_value"`` (the value head's raw output, attached),
+    ``"lambda_target"`` and ``"discount"``; the losses also hold two diagnostics of the critic:
+    ``imagined_reward`` (mean) and ``value_spread`` (the std of the values of the starts: near
+    0, the value tells no state from another).
     """
 
     @dataclass
@@ -365,13 +373,21 @@ class ActorLoss(LossModule):
         gamma: float = 0.97,
         lmbda: float = 0.95,
         imagine_subsample: int | None = None,
+        start_temperature: float | None = None,
         entropy_scale: float = 0.0,
         slow_value: MSEHead | None = None,
         return_scale: PercentileScale | None = None,
         env_sample: bool = True,
     ) -> None:
         super().__init__()
+        if start_temperature is not None and (imagine_subsample is None or start_temperature <= 0):
+            raise ValueError(
+                "start_temperature weights which imagine_subsample starts are drawn: it needs "
+                f"imagine_subsample set and a temperature > 0, got {imagine_subsample}, "
+                f"{start_temperature}"
+            )
         self.actor, self.world_model, self.env_sample = actor, world_model, env_sample
+        self.start_temperature = start_temperature
         self.__dict__["value"] = value  # not registered twice: ValueLoss owns it
         self.__dict__["slow_value"] = slow_value
         self.__dict__["return_scale"] = return_scale
@@ -384,11 +400,15 @@ class ActorLoss(LossModule):
     def starts(self, latents: TensorDictBase) -> TensorDictBase:
         """Imagination starts ``[N]`` from world-model latents ``[B, T + 1]``."""
         start = latents[:, 1:].reshape(-1)
-        if self.imagine_subsample is not None and self.imagine_subsample < start.shape[0]:
-            start = start[
-                torch.randperm(start.shape[0], device=start.device)[: self.imagine_subsample]
-            ]
-        return start
+        count = self.imagine_subsample
+        if count is None or count >= start.shape[0]:
+            return start
+        if self.start_temperature is None:
+            return start[torch.randperm(start.shape[0], device=start.device)[:count]]
+        # Gumbel top-k: ``count`` draws without replacement, each in proportion to exp(logit)
+        logits = start["reward"].squeeze(-1) / self.start_temperature
+        gumbel = -torch.empty_like(logits).exponential_().log()
+        return start[(logits + gumbel).topk(count).indices]
 
     def forward(self, latents: TensorDictBase) -> tuple[TensorDict, TensorDict]:
         model, keys = self.world_model, self.tensor_keys

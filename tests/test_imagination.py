@@ -102,3 +102,25 @@ def test_imagination_starts_are_all_posteriors_or_a_subsample(sim_batch):
     torch.testing.assert_close(actor_loss.starts(latents)["env", "belief"], everything)
     losses, trajectory = actor_loss(latents)
     assert trajectory.batch_size == (18, 4) and losses["loss_actor"].requires_grad
+
+
+def test_reward_weighted_starts_favour_the_latents_that_earned_the_most(sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("dreamer", imagine_subsample=6, start_temperature=1e-4)
+    model_loss, actor_loss, _ = agent.losses()
+    batch = sim_batch(batch=3, length=6)
+    with torch.no_grad():
+        _, latents = model_loss(batch)
+    torch.testing.assert_close(latents["reward"][:, 1:], batch["next", "reward"])
+    assert (latents["reward"][:, 0] == 0).all()
+    reward = latents[:, 1:].reshape(-1)["reward"].flatten()
+    # a cold temperature takes the six best-rewarded latents, each one once
+    best = actor_loss.starts(latents)["reward"].flatten().sort().values
+    torch.testing.assert_close(best, reward.topk(6).values.sort().values)
+    # a warm one still draws without replacement, tilted towards high rewards
+    actor_loss.start_temperature = 1.0
+    draws = [actor_loss.starts(latents) for _ in range(200)]
+    assert torch.stack([d["reward"] for d in draws]).mean() > reward.mean() + 0.1 * reward.std()
+    assert all(d["env", "belief"].unique(dim=0).shape[0] == 6 for d in draws)
+    with pytest.raises(ValueError, match="start_temperature"):
+        make_agent("dreamer", start_temperature=1.0).losses()

@@ -34,6 +34,7 @@ model:
   gamma: 0.97
   lmbda: 0.95
   imagine_subsample: null
+  start_temperature: null
   imagine_env: sample           # sample (Dreamer) | mean: the environment prior state in imagination
   entropy_scale: 0.0
   return_norm: false

@@ -39,6 +39,7 @@ model:
   gamma: 0.97
   lmbda: 0.95
   imagine_subsample: null       # imagination starts per update (null: all B x T)
+  start_temperature: null       # null: uniform starts; tau: drawn in proportion to exp(r / tau) of their real reward
   imagine_env: sample           # sample (Dreamer) | mean: the environment prior state in imagination
   entropy_scale: 0.0
   return_norm: false            # DreamerV3 percentile return scale
