@@ -107,7 +107,7 @@ def train_actor(agent: nn.Module, batches, updates: int, lr: float) -> None:
     learner = Learner(agent, actor_lr=lr)
     for step in range(updates):
         with torch.no_grad():
-            latents = agent.world_model.observe(batches()).detach()
+            _, latents = learner.world_model_loss(batches())  # the starts' real rewards too
         metrics, _ = learner.update_actor(latents)
         if step % 100 == 0 or step == updates - 1:
             print(f"actor update {step}: loss_actor {metrics['loss_actor'].item():.4f}")
