@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
@@ -61,14 +61,19 @@ def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
 
 def target_config(cfg: DictConfig, source_cfg: DictConfig) -> DictConfig:
     """Robot A's agent in a transfer run of config ``cfg``: robot B's architecture (the same
-    environment-model sizes, ``source_cfg``'s), A's robot, dynamics slot and conditions."""
-    return with_groups(
+    environment-model sizes, ``source_cfg``'s), A's robot, dynamics slot and conditions, and the
+    transfer's own imagination starts (``agent.model.start_temperature``: which of B's replay
+    states A's actor trains from is the transfer's choice, not B's)."""
+    target = with_groups(
         source_cfg,
         robot=cfg.robot,
         dynamics=cfg.dynamics,
         perturbation=cfg.perturbation,
         eval=cfg.eval,
     )
+    temperature = cfg.agent.model.get("start_temperature")
+    OmegaConf.update(target, "agent.model.start_temperature", temperature, force_add=True)
+    return target
 
 
 def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:

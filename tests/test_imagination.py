@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import AGENTS, ROBOTS, SLOTS, make_agent
+from conftest import AGENTS, ROBOTS, SLOTS, compose_cfg, make_agent
 
 from physdreamer.imagination import imagine
 from physdreamer.losses import lambda_return
+from physdreamer.transfer import target_config
 
 
 def starts(agent, batch):
@@ -124,3 +125,12 @@ def test_reward_weighted_starts_favour_the_latents_that_earned_the_most(sim_batc
     assert all(d["env", "belief"].unique(dim=0).shape[0] == 6 for d in draws)
     with pytest.raises(ValueError, match="start_temperature"):
         make_agent("dreamer", start_temperature=1.0).losses()
+
+
+def test_a_transfer_draws_its_starts_as_its_own_config_says_on_the_source_architecture():
+    source = compose_cfg("agent.model.env_deter=64", "agent.model.start_temperature=5.0")
+    cfg = compose_cfg("robot=husky", "agent.model.start_temperature=2.0")
+    target = target_config(cfg, source)
+    assert target.agent.model.start_temperature == 2.0
+    assert target.agent.model.env_deter == 64 and target.robot.name == "husky"
+    assert target_config(compose_cfg("robot=husky"), source).agent.model.start_temperature is None
