@@ -1,7 +1,8 @@
 """Pretraining collection: ms per env step of ``physdreamer.pretrain.collect`` (TorchRL
 ``Collector`` over the ``GymWrapper`` env and its transforms, the policy call, the replay's
 ``extend`` and its save) for each ``--policies`` entry, against ``env.step`` of the same Gymnasium
-env with random actions, measured in the same run. Prints a markdown table; asserts nothing.
+env with random actions (``bench_env.steps_per_second``), measured in the same run. Prints a
+markdown table; asserts nothing.
 
     python tests/bench/bench_collect.py [--steps 5000] [--policies random mixed] [--threads 1]
 """
@@ -17,8 +18,8 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import torch
+from bench_env import steps_per_second
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -29,21 +30,6 @@ import envs  # noqa: E402, F401  (registers the Gymnasium ids)
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
 from physdreamer.environment import env_kwargs  # noqa: E402
 from physdreamer.pretrain import collect  # noqa: E402
-
-
-def env_step_ms(cfg, steps: int) -> float:
-    """ms per ``env.step`` of the run's Gymnasium env, random actions, resets untimed."""
-    env = gym.make(cfg.robot.env_id, **env_kwargs(cfg.robot, cfg.perturbation, "random"))
-    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 2)).astype(np.float32)
-    env.reset(seed=cfg.seed)
-    elapsed = 0.0
-    for action in actions:
-        start = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
-        elapsed += time.perf_counter() - start
-        if terminated or truncated:
-            env.reset()
-    return elapsed / steps * 1e3
 
 
 def main() -> None:
@@ -68,7 +54,8 @@ def main() -> None:
             start = time.perf_counter()
             collect(cfg, Path(folder) / "replay", args.steps, 16, 50)
             collected = (time.perf_counter() - start) / args.steps * 1e3
-        alone = env_step_ms(cfg, args.steps)
+        env = gym.make(cfg.robot.env_id, **env_kwargs(cfg.robot, cfg.perturbation, "random"))
+        alone = 1e3 / steps_per_second(env, args.steps, cfg.seed)
         print(f"| {policy} | {collected:.2f} | {alone:.3f} | {collected / alone:.1f}x | "
               f"{collected * 1e5 / 6e4:.1f} |")
 
