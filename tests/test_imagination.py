@@ -133,4 +133,5 @@ def test_a_transfer_draws_its_starts_as_its_own_config_says_on_the_source_archit
     target = target_config(cfg, source)
     assert target.agent.model.start_temperature == 2.0
     assert target.agent.model.env_deter == 64 and target.robot.name == "husky"
-    assert target_config(compose_cfg("robot=husky"), source).agent.model.start_temperature is None
+    uniform = compose_cfg("robot=husky", "agent.model.start_temperature=null")
+    assert target_config(uniform, source).agent.model.start_temperature is None
