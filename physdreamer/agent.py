@@ -77,6 +77,7 @@ class _Agent(nn.Module):
         distance_reward: str = "learned",
         distance_head: str | None = None,
         distance_overshoot: int = 0,
+        decode_stride: int = 1,
         horizon: int = 15,
         gamma: float = 0.97,
         lmbda: float = 0.95,
@@ -168,7 +169,7 @@ class _Agent(nn.Module):
         self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
         if distance_overshoot < 0:
             raise ValueError(f"distance_overshoot must be >= 0, got {distance_overshoot}")
-        self.distance_overshoot = distance_overshoot
+        self.distance_overshoot, self.decode_stride = distance_overshoot, decode_stride
         self.dynamics_kl = KLOptions(free_nats_dyn, kl_free_mode, kl_balance)
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
@@ -192,6 +193,7 @@ class _Agent(nn.Module):
                 train_env_model=train_env_model,
                 distance_overshoot=self.distance_overshoot,
                 env_sample=self.env_sample,
+                decode_stride=self.decode_stride,
             ),
             ActorLoss(
                 self.actor,

@@ -176,7 +176,9 @@ class WorldModelLoss(LossModule):
     """Environment KL (free nats on the mean), laser reconstruction and reward likelihood;
     with a distance head its NLL, and ``distance_overshoot > 0`` adds it along open-loop
     prior rollouts of that many steps (``loss_model_overshoot``), sampled or at the prior's
-    mean as imagination is (``env_sample``).
+    mean as imagination is (``env_sample``). ``decode_stride`` = k: the decoder reconstructs
+    every k-th latent of each sequence, from a random phase per update (k = 1: all of them,
+    Dreamer's), so its convolutions cost 1/k of the full batch.
 
     The dynamics slot is trained separately (paper §3): its KL and ``x`` reconstruction are
     :class:`DynamicsLoss`, run by the learner on its own schedule; here it is only filtered (no
@@ -213,13 +215,17 @@ class WorldModelLoss(LossModule):
         train_env_model: bool = True,
         distance_overshoot: int = 0,
         env_sample: bool = True,
+        decode_stride: int = 1,
     ) -> None:
         super().__init__()
         if distance_overshoot and world_model.distance_head is None:
             raise ValueError("distance_overshoot needs a distance head (distance_reward='head')")
+        if decode_stride < 1:
+            raise ValueError(f"decode_stride must be >= 1, got {decode_stride}")
         self.world_model = world_model
         self.kl, self.train_env_model = kl or KLOptions(3.0), train_env_model
         self.distance_overshoot, self.env_sample = distance_overshoot, env_sample
+        self.decode_stride = decode_stride
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -231,7 +237,7 @@ class WorldModelLoss(LossModule):
             latents = model.observe(batch)
             feature = model.feature(latents)
             kl, raw_kl = kl_loss(latents["env"], self.kl)
-            laser = model.laser_nll(feature, latents["laser"])
+            laser = model.laser_nll(*self._decoded(feature, latents["laser"]))
         raw = model.reward_raw(feature[:, 1:], latents["proprio"][:, 1:])
         mask = latents["keep"][:, 1:].to(raw.dtype)
         reward_nll = model.reward_head.nll(raw, model.reward_target(batch))
@@ -251,6 +257,16 @@ class WorldModelLoss(LossModule):
         latents = latents.detach()
         latents.set("reward", torch.cat([torch.zeros_like(reward[:, :1]), reward], 1))
         return losses, latents
+
+    def _decoded(
+        self, feature: torch.Tensor, laser: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The latents ``[B, T + 1, F]`` and scans ``[B, T + 1, L]`` the decoder reconstructs:
+        every ``decode_stride``-th step from a random phase (all of them at 1)."""
+        if self.decode_stride == 1:
+            return feature, laser
+        phase = int(torch.randint(self.decode_stride, ()))
+        return feature[:, phase :: self.decode_stride], laser[:, phase :: self.decode_stride]
 
     def _overshoot(self, latents: TensorDict, distance: torch.Tensor) -> torch.Tensor:
         """Distance NLL along the open-loop environment prior (``WorldModel.open_loop_env``),

@@ -30,6 +30,7 @@ model:
   distance_reward: learned
   distance_head: null           # mse | symlog | twohot | twohot_linear (null: as reward_head)
   distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
+  decode_stride: 1              # the decoder reconstructs every k-th step of a sequence (1: all, v1)
   horizon: 15
   gamma: 0.97
   lmbda: 0.95

@@ -31,6 +31,7 @@ model:
   distance_reward: learned      # learned | head (a head learns the distance, r_distance computed)
   distance_head: null           # mse | symlog | twohot | twohot_linear (null: as reward_head)
   distance_overshoot: 0         # steps of open-loop prior rollout the distance head also learns on (0: none)
+  decode_stride: 1              # the decoder reconstructs every k-th step of a sequence (1: all, v1)
   reward_input: env_and_dyn     # or env_and_x: transfer then keeps the reward head (no retraining).
                                 # With velocity_reward=analytic and distance_reward=head (the CPU
                                 # presets) imagination does not read the reward head at all
