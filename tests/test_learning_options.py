@@ -410,3 +410,29 @@ def test_held_random_prefill_holds_each_action_and_moves_the_boat(tmp_path):
         assert repeated > 0.9 if hold == 25 else repeated < 0.01
         speeds[hold] = data["next", "proprio"][:, 0].abs().mean()
     assert speeds[25] > 2 * speeds[1], speeds  # held thrust builds up speed; jitter does not
+
+
+def test_decode_stride_reconstructs_every_kth_step_from_a_random_phase(sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", decode_stride=3)
+    model, loss = agent.world_model, agent.losses()[0]
+    batch = sim_batch(batch=2, length=8)
+    torch.manual_seed(5)
+    latents = model.observe(batch)
+    phase = int(torch.randint(3, ()))  # the draw the loss makes after observe
+    torch.manual_seed(5)
+    losses, _ = loss(batch)
+    feature = model.feature(latents)
+    # the mean over steps phase, phase + 3, ... of each sequence (9 latents: 3 per row here)
+    expected = model.laser_nll(feature[:, phase::3], latents["laser"][:, phase::3]).mean()
+    torch.testing.assert_close(losses["loss_model_reco"], expected)
+    full = model.laser_nll(feature, latents["laser"]).mean()
+    assert not torch.allclose(losses["loss_model_reco"], full)
+    # the decoder still trains, and the encoder through the posterior
+    (decoder, encoder) = torch.autograd.grad(
+        losses["loss_model_reco"],
+        [model.laser_decoder.net[-1].weight, model.encoder.net[0].weight],
+    )
+    assert decoder.abs().sum() > 0 and encoder.abs().sum() > 0
+    with pytest.raises(ValueError, match="decode_stride"):
+        make_agent("physdreamer", "analytic", decode_stride=0).losses()
