@@ -63,6 +63,13 @@ def test_the_default_is_the_demonstrations_preset_quick_with_its_own_changes():
     assert quick.train.prefill_policy == "random"  # quick: from scratch
     assert demos.agent.model.laser_input == "both" and demos.dynamics == quick.dynamics
     assert demos.agent.model.actor == quick.agent.model.actor == "bounded_normal"
+    assert demos.agent.model.start_temperature == 5.0 and demos.agent.model.decode_stride == 2
+    assert quick.agent.model.start_temperature is None and quick.agent.model.decode_stride == 1
+    # the figure presets keep the settings their documented runs were trained with
+    for figure in ("fig4_robustness", "fig5_transfer"):
+        model = compose_cfg(f"experiment={figure}").agent.model
+        assert model.start_temperature is None and model.decode_stride == 1
+        assert model.distance_head == "twohot_linear"  # otherwise the default preset's
 
 
 @pytest.mark.parametrize("agent", AGENTS)

@@ -3,8 +3,12 @@
 # controller's demonstrations in its prefill (twenty 500-step episodes, half of each one's 25-step
 # segments a held random action), so this is PhysDreamer with demonstrations, not from scratch
 # (experiment=quick is that, and does not reach competence yet). Its critic and actor learn 10x
-# and 3.75x faster than Dreamer v1's, and the model at 2e-3; the distance head's bins are linear.
-# Measured on the 2-core development machine: README, "Learning on this machine".
+# and 3.75x faster than Dreamer v1's, and the model at 2e-3; the distance head's bins are linear;
+# the imagination starts are drawn in proportion to exp(r / 5) of their real reward, and the
+# decoder reconstructs every second step (session 20: competent in 22.0, 28.0 and 18.2 min on
+# seeds 0, 1, 2; the session 7-19 default, start_temperature null and decode_stride 1, in
+# 26.9, 34.2 and 41.0). Measured on the 2-core development machine: README, "Learning on this
+# machine".
 defaults:
   - quick
 agent:
@@ -12,6 +16,8 @@ agent:
     laser_input: both
     distance_overshoot: 15
     distance_head: twohot_linear  # 0.12 m bins: the symexp ones are 1.7 m apart at the 10 m line
+    start_temperature: 5.0        # fewer updates to competence on seeds 0-2 (null: uniform starts)
+    decode_stride: 2              # the decoder's convolutions on half the steps
 learner:
   model_lr: 2.0e-3
   value_lr: 8.0e-4

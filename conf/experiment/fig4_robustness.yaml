@@ -17,6 +17,10 @@ defaults:
   - override /perturbation: nominal
   - override /dynamics: analytic   # the fixed slot (the paper: frozen pretrained; dynamics=frozen)
   - _self_
+agent:
+  model:  # the session 7-19 default's, with which the README's Fig. 4 runs were trained
+    start_temperature: null
+    decode_stride: 1
 resume_fresh: true
 eval:
   conditions: [nominal, damping_x2, current, damping_x2_current]

@@ -18,6 +18,10 @@ defaults:
   - override /transfer: heron_to_husky
   - override /dynamics: analytic     # the target's slot of the first offline transfer
   - _self_
+agent:
+  model:  # the session 7-19 default's, with which the README's Fig. 5 runs were trained
+    start_temperature: null
+    decode_stride: 1
 mode: transfer_comparison
 resume_fresh: true
 transfer:

@@ -1,9 +1,10 @@
 """Benchmark (prints, does not assert): median wall time of one full update (world model
 [+ scheduled dynamics] + actor + value: forward, backward, clip, step) at batch 16 x 50, paper
-sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, the default CPU
-preset (``conf/experiment/quick.yaml``: analytic slot, 128 units, 256 imagination starts) and
-the reference Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one
-run; with the FLOPs of each update (``FlopCounterMode``) and the achieved GFLOP/s against this
+sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, the CPU presets
+as ``launch.py`` builds them (``experiment=quick``: analytic slot, 128 units, 256 imagination
+starts; ``experiment=demonstrations``, the default, what ``make run`` trains) and the reference
+Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one run; with the
+FLOPs of each update (``FlopCounterMode``) and the achieved GFLOP/s against this
 machine's fp32 matmul peak, measured in the same run.
 
     python tests/bench/bench_update.py [--threads 2] [--runs 10] [--warmup 3]
@@ -26,7 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
+from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -39,7 +40,8 @@ from physdreamer.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
 from physdreamer.learner import Learner  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-CPU_PRESET = "physdreamer(analytic, cpu preset)"
+#: the rows built from a preset (``experiment=<name>``) as ``launch.py`` builds them
+PRESETS = {"CPU preset (quick)": "quick", "the default (demonstrations)": "demonstrations"}
 
 
 def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int = 0) -> TensorDict:
@@ -67,20 +69,20 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
     )
 
 
-def cpu_preset_options() -> dict:
-    """The agent options of the default CPU preset (``conf/experiment/quick.yaml``) and its
-    analytic velocity reward."""
-    preset = OmegaConf.load(ROOT / "conf" / "experiment" / "quick.yaml")
-    return OmegaConf.to_container(preset.agent.model) | {
-        "velocity_reward": str(preset.velocity_reward)
-    }
+def preset_learner(experiment: str) -> Learner:
+    """The agent and learner of ``launch.py experiment=<experiment>`` (its config, built by
+    ``physdreamer.build``), at the preset's own sizes and options."""
+    import physdreamer.config  # noqa: F401  (registers the schema)
+    from physdreamer.build import build_agent, build_learner
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[f"experiment={experiment}"])
+    return build_learner(cfg, build_agent(cfg))
 
 
 def make_agent(name: str, horizon: int, folder: Path) -> torch.nn.Module:
     if name == "dreamer":
         return DreamerAgent(horizon=horizon)
-    if name == CPU_PRESET:
-        return PhysDreamerAgent(AnalyticHeronDynamics(), **cpu_preset_options())
     slot = name.split("(")[1].rstrip(")")
     if slot == "analytic":
         dynamics = AnalyticHeronDynamics()
@@ -96,7 +98,10 @@ def our_update_fn(
     name: str, folder: Path, batch_size: int, seq_len: int, horizon: int
 ) -> Callable[[], dict[str, float]]:
     """One full update per call, the phases of ``Learner.update`` timed one by one."""
-    learner = Learner(make_agent(name, horizon, folder))
+    if name in PRESETS:
+        learner = preset_learner(PRESETS[name])
+    else:
+        learner = Learner(make_agent(name, horizon, folder))
     batch = synthetic_batch(batch_size, seq_len)
 
     def update() -> dict[str, float]:
@@ -160,7 +165,7 @@ def main() -> None:
     sizes = dict(batch_size=args.batch, seq_len=args.seq, horizon=args.horizon)
     names = [
         "physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer",
-        CPU_PRESET,
+        *PRESETS,
     ]
     with tempfile.TemporaryDirectory() as folder:
         updates = {"reference (TorchRL)": reference_update_fn(**sizes)}
@@ -178,7 +183,8 @@ def main() -> None:
     reference = results["reference (TorchRL)"]["total"]
     print(
         f"full update, batch {args.batch}x{args.seq}, paper sizes (env RSSM stoch 30 / deter 300 / "
-        f"hidden 300) except the CPU preset, H {args.horizon}, {args.threads} threads, median of "
+        f"hidden 300) except the presets (their own sizes), H {args.horizon}, {args.threads} "
+        f"threads, median of "
         f"{args.runs} after {args.warmup} warm-up (s); fp32 matmul peak measured in this run: "
         f"{peak:.0f} GFLOP/s"
     )

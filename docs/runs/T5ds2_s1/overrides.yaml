@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- agent.model.start_temperature=5.0
+- agent.model.decode_stride=2
