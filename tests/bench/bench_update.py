@@ -8,6 +8,8 @@ FLOPs of each update (``FlopCounterMode``) and the achieved GFLOP/s against this
 machine's fp32 matmul peak, measured in the same run.
 
     python tests/bench/bench_update.py [--threads 2] [--runs 10] [--warmup 3]
+    python tests/bench/bench_update.py --presets-only --threads 1 \
+        --variant "decode all=agent.model.decode_stride=1"   # what one option costs
 
 Agents take turns (one update each, round robin) so that a machine whose speed drifts
 affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
@@ -40,8 +42,11 @@ from physdreamer.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
 from physdreamer.learner import Learner  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-#: the rows built from a preset (``experiment=<name>``) as ``launch.py`` builds them
-PRESETS = {"CPU preset (quick)": "quick", "the default (demonstrations)": "demonstrations"}
+#: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
+PRESETS = {
+    "the default (demonstrations)": [],
+    "CPU preset (quick)": ["experiment=quick"],
+}
 
 
 def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int = 0) -> TensorDict:
@@ -69,14 +74,14 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
     )
 
 
-def preset_learner(experiment: str) -> Learner:
-    """The agent and learner of ``launch.py experiment=<experiment>`` (its config, built by
+def preset_learner(overrides: list[str]) -> Learner:
+    """The agent and learner of ``launch.py <overrides>`` (its config, built by
     ``physdreamer.build``), at the preset's own sizes and options."""
     import physdreamer.config  # noqa: F401  (registers the schema)
     from physdreamer.build import build_agent, build_learner
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[f"experiment={experiment}"])
+        cfg = compose("config", overrides=overrides)
     return build_learner(cfg, build_agent(cfg))
 
 
@@ -95,13 +100,10 @@ def make_agent(name: str, horizon: int, folder: Path) -> torch.nn.Module:
 
 
 def our_update_fn(
-    name: str, folder: Path, batch_size: int, seq_len: int, horizon: int
+    learner: Learner, batch_size: int, seq_len: int
 ) -> Callable[[], dict[str, float]]:
-    """One full update per call, the phases of ``Learner.update`` timed one by one."""
-    if name in PRESETS:
-        learner = preset_learner(PRESETS[name])
-    else:
-        learner = Learner(make_agent(name, horizon, folder))
+    """One full update of ``learner`` per call, the phases of ``Learner.update`` timed one by
+    one."""
     batch = synthetic_batch(batch_size, seq_len)
 
     def update() -> dict[str, float]:
@@ -159,17 +161,32 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--seq", type=int, default=50)
     parser.add_argument("--horizon", type=int, default=15)
+    parser.add_argument(
+        "--variant", action="append", default=[], metavar="LABEL=OVERRIDES",
+        help="one more row: launch.py's config with these (space-separated) overrides",
+    )
+    parser.add_argument(
+        "--presets-only", action="store_true",
+        help="only the preset and --variant rows (ratios to the first of them)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    sizes = dict(batch_size=args.batch, seq_len=args.seq, horizon=args.horizon)
-    names = [
-        "physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer",
-        *PRESETS,
-    ]
+    sizes = dict(batch_size=args.batch, seq_len=args.seq)
+    presets = dict(PRESETS)
+    for variant in args.variant:
+        label, _, overrides = variant.partition("=")
+        presets[label] = overrides.split()
+    paper = ["physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer"]
     with tempfile.TemporaryDirectory() as folder:
-        updates = {"reference (TorchRL)": reference_update_fn(**sizes)}
-        updates |= {name: our_update_fn(name, Path(folder), **sizes) for name in names}
+        updates = {}
+        if not args.presets_only:
+            updates["reference (TorchRL)"] = reference_update_fn(**sizes, horizon=args.horizon)
+            for name in paper:
+                learner = Learner(make_agent(name, args.horizon, Path(folder)))
+                updates[name] = our_update_fn(learner, **sizes)
+        for label, overrides in presets.items():
+            updates[label] = our_update_fn(preset_learner(overrides), **sizes)
         for update in updates.values():
             for _ in range(args.warmup):
                 update()
@@ -180,7 +197,7 @@ def main() -> None:
             for name, update in updates.items():
                 timed[name].append(update())
     results = {name: summarize(runs) for name, runs in timed.items()}
-    reference = results["reference (TorchRL)"]["total"]
+    reference = next(iter(results.values()))["total"]  # the TorchRL reference, else the default
     print(
         f"full update, batch {args.batch}x{args.seq}, paper sizes (env RSSM stoch 30 / deter 300 / "
         f"hidden 300) except the presets (their own sizes), H {args.horizon}, {args.threads} "
