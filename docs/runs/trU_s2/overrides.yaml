@@ -1,0 +1,8 @@
+- mode=transfer
+- transfer=heron_to_husky
+- robot=husky
+- dynamics=analytic
+- transfer.source_run=/tmp/pd/out/T5ds2_s2
+- transfer.updates=4100
+- threads=1
+- progress=false
