@@ -416,18 +416,22 @@ def test_decode_stride_reconstructs_every_kth_step_from_a_random_phase(sim_batch
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", decode_stride=3)
     model, loss = agent.world_model, agent.losses()[0]
-    batch = sim_batch(batch=2, length=8)
-    torch.manual_seed(5)
-    latents = model.observe(batch)
-    phase = int(torch.randint(3, ()))  # the draw the loss makes after observe
-    torch.manual_seed(5)
-    losses, _ = loss(batch)
-    feature = model.feature(latents)
-    # the mean over steps phase, phase + 3, ... of each sequence (9 latents: 3 per row here)
-    expected = model.laser_nll(feature[:, phase::3], latents["laser"][:, phase::3]).mean()
-    torch.testing.assert_close(losses["loss_model_reco"], expected)
-    full = model.laser_nll(feature, latents["laser"]).mean()
-    assert not torch.allclose(losses["loss_model_reco"], full)
+    batch = sim_batch(batch=2, length=8)  # 9 latents per row: 3 of them decoded
+    phases = set()
+    for seed in range(6):
+        torch.manual_seed(seed)
+        latents = model.observe(batch)
+        phase = int(torch.randint(3, ()))  # the draw the loss makes after observe
+        phases.add(phase)
+        torch.manual_seed(seed)
+        losses, _ = loss(batch)
+        feature = model.feature(latents)
+        # the mean over steps phase, phase + 3, phase + 6 of each sequence
+        expected = model.laser_nll(feature[:, phase::3], latents["laser"][:, phase::3]).mean()
+        torch.testing.assert_close(losses["loss_model_reco"], expected)
+        full = model.laser_nll(feature, latents["laser"]).mean()
+        assert not torch.allclose(losses["loss_model_reco"], full)
+    assert len(phases) > 1  # the phase changes from update to update
     # the decoder still trains, and the encoder through the posterior
     (decoder, encoder) = torch.autograd.grad(
         losses["loss_model_reco"],
