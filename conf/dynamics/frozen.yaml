@@ -11,8 +11,8 @@ model:
   robot: ${robot.name}
 pretrain:          # with checkpoint=pretrain: the slot it pretrains, over learned.yaml (null keeps
                    # its value). Trained open loop: the x decoder also learns along 45-step prior
-                   # rollouts, the Fig. 2 measure (README, "Learning on this machine": competent
-                   # on seeds 0-2 in 29-51 min, pretraining included; learned.yaml's values: 0, 1.0)
+                   # rollouts, the Fig. 2 measure (its runs: README, "Learning on this machine";
+                   # learned.yaml's values: 0, 1.0)
   overshoot: 45
   model:
     proprio_std: 0.3

@@ -5,10 +5,8 @@
 # (experiment=quick is that, and does not reach competence yet). Its critic and actor learn 10x
 # and 3.75x faster than Dreamer v1's, and the model at 2e-3; the distance head's bins are linear;
 # the imagination starts are drawn in proportion to exp(r / 5) of their real reward, and the
-# decoder reconstructs every second step (session 20: competent in 22.0, 28.0 and 18.2 min on
-# seeds 0, 1, 2; the session 7-19 default, start_temperature null and decode_stride 1, in
-# 26.9, 34.2 and 41.0). Measured on the 2-core development machine: README, "Learning on this
-# machine".
+# decoder reconstructs every second step. Its times to competence per seed and slot, and the
+# runs behind each setting: README, "Learning on this machine".
 defaults:
   - quick
 agent:

@@ -201,9 +201,8 @@ def main() -> None:
     print(
         f"full update, batch {args.batch}x{args.seq}, paper sizes (env RSSM stoch 30 / deter 300 / "
         f"hidden 300) except the presets (their own sizes), H {args.horizon}, {args.threads} "
-        f"threads, median of "
-        f"{args.runs} after {args.warmup} warm-up (s); fp32 matmul peak measured in this run: "
-        f"{peak:.0f} GFLOP/s"
+        f"threads, median of {args.runs} after {args.warmup} warm-up (s); fp32 matmul peak "
+        f"measured in this run: {peak:.0f} GFLOP/s"
     )
     phases = ["world_model", "dynamics", "actor", "value"]
     print(
