@@ -1,0 +1,5 @@
+- agent=dreamer
+- seed=2
+- threads=1
+- progress=false
+- train.env_steps=38000
