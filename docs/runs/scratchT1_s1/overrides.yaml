@@ -1,7 +1,0 @@
-- seed=1
-- threads=1
-- progress=false
-- train.prefill_policy=random
-- train.prefill_hold=25
-- train.env_steps=40000
-- agent.model.start_temperature=1.0
