@@ -25,7 +25,7 @@ def main(cfg: DictConfig) -> None:
         sys.exit(f"config error: {error}")
     torch.set_num_threads(cfg.threads)
     run_dir = HydraConfig.get().runtime.output_dir
-    from physdreamer import modes
+    from physdreamer.runs import modes
 
     try:
         modes.MODES[cfg.mode.value](cfg, run_dir)

@@ -1,5 +1,5 @@
 """The robots' physical parameters: the one source of truth for the simulator and the agent's
-analytic dynamics (``physdreamer.dynamics.analytic``). Values from DESIGN §3."""
+analytic dynamics (``physdreamer.agent.dynamics.analytic``). Values from DESIGN §3."""
 
 from __future__ import annotations
 

@@ -17,9 +17,9 @@ from tensordict import TensorDict
 from torchrl.envs import InitTracker, TransformedEnv
 
 from physdreamer.agent import DreamerAgent, PhysDreamerAgent
-from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
-from physdreamer.dynamics.analytic import analytic_dynamics
-from physdreamer.environment import make_gym_env
+from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
+from physdreamer.agent.dynamics.analytic import analytic_dynamics
+from physdreamer.runs.environment import make_gym_env
 
 # The test models are small: one thread is as fast as two, and it avoids OpenMP's spin-wait
 # collapse (10x slower, measured) when the two cores are shared (pytest-xdist, other jobs).

@@ -10,7 +10,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import GymEnv, InitTracker, TransformedEnv
 
 from physdreamer.agent import DreamerAgent, PhysDreamerAgent
-from physdreamer.learner import Learner
+from physdreamer.agent.learner import Learner
 
 COMBINATIONS = [("physdreamer", s) for s in SLOTS] + [(a, None) for a in AGENTS[1:]]
 

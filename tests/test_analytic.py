@@ -12,7 +12,7 @@ from conftest import OPEN_WATER, START_HEADING, assert_tracks, held_actions, pre
 
 from envs.params import HeronParams
 from envs.robots import Heron, Husky
-from physdreamer.dynamics.analytic import (
+from physdreamer.agent.dynamics.analytic import (
     AnalyticHeronDynamics,
     AnalyticHuskyDynamics,
     PiecewiseLinear,

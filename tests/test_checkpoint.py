@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from physdreamer.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
 
 META = {"agent": "physdreamer", "robot": "heron", "laser_beams": 256}
 

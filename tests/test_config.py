@@ -13,8 +13,8 @@ from hydra.utils import get_method
 from omegaconf.errors import ValidationError
 
 from physdreamer import config as schema
-from physdreamer.build import build_agent, build_learner
-from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
+from physdreamer.agent.dynamics.learned import LearnedDynamics, save_dynamics
+from physdreamer.runs.build import build_agent, build_learner
 
 ROBOTS = ["heron", "husky"]
 PERTURBATIONS = ["nominal", "damping_x2", "current", "damping_x2_current", "sensor_noise"]

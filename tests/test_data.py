@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from physdreamer.data import (
+from physdreamer.runs.replay import (
     check_finite,
     make_replay,
     recent_replay,

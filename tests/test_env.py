@@ -46,7 +46,7 @@ def test_torchrl_gym_env_passes_check_env_specs(env_id):
     from torchrl.envs.gym_like import default_info_dict_reader
     from torchrl.envs.utils import check_env_specs
 
-    from physdreamer.environment import INFO_SPEC
+    from physdreamer.runs.environment import INFO_SPEC
 
     env = torchrl_gym.GymEnv(env_id, lake="evaluation", n_beams=64)
     env.set_info_dict_reader(default_info_dict_reader(list(INFO_SPEC.keys()), spec=INFO_SPEC))

@@ -7,9 +7,9 @@ import pytest
 import torch
 from conftest import AGENTS, ROBOTS, SLOTS, compose_cfg, make_agent
 
-from physdreamer.imagination import imagine
-from physdreamer.losses import lambda_return
-from physdreamer.transfer import target_config
+from physdreamer.agent.imagination import imagine
+from physdreamer.agent.losses import lambda_return
+from physdreamer.runs.transfer import target_config
 
 
 def starts(agent, batch):

@@ -12,7 +12,7 @@ import pytest
 import torch
 from conftest import launch, ok, start_launch
 
-from physdreamer.checkpoint import read_checkpoint
+from physdreamer.runs.checkpoint import read_checkpoint
 
 
 def metric_values(run: Path) -> list[tuple[str, str, str, str]]:

@@ -7,14 +7,14 @@ import pytest
 import torch
 from conftest import ROBUST, collect, compose_cfg, make_agent, slices
 
-from physdreamer.agent import predict_open_loop
-from physdreamer.checkpoint import load_checkpoint, save_checkpoint
-from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
-from physdreamer.learner import Learner, pretrain_dynamics
-from physdreamer.losses import DynamicsLoss, KLOptions
-from physdreamer.pretrain import weight_average
-from physdreamer.transfer import ENVIRONMENT_MODEL, copy_environment_model
-from physdreamer.world_model import observed_sequence, previous_sequence, reset_mask
+from physdreamer.agent.agents import predict_open_loop
+from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
+from physdreamer.agent.learner import Learner, pretrain_dynamics
+from physdreamer.agent.losses import DynamicsLoss, KLOptions
+from physdreamer.agent.world_model import observed_sequence, previous_sequence, reset_mask
+from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.runs.pretrain import weight_average
+from physdreamer.runs.transfer import ENVIRONMENT_MODEL, copy_environment_model
 
 
 def snapshot(module: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -249,7 +249,7 @@ def test_pretraining_saves_the_weight_average_not_the_last_iterate(tmp_path):
     """``pretrain.weight_average``: ``mode=pretrain_dynamics`` (``pretrain``) saves the EMA of
     the iterates, which ``on_update`` feeds after every update: a decay of ~0 saves the last
     iterate (the same run as 0, seeded), 0.5 saves other weights."""
-    from physdreamer.pretrain import pretrain
+    from physdreamer.runs.pretrain import pretrain
 
     def saved(decay: float) -> dict[str, torch.Tensor]:
         cfg = compose_cfg("experiment=smoke", "dynamics=learned", "progress=false",
@@ -271,8 +271,8 @@ def test_pretraining_action_noise_jitters_the_controller_but_not_the_test_sequen
     """``pretrain.action_noise``: the collected scripted actions jitter from step to step (as a
     stochastic actor's do); the Fig. 2 test sequences of a named policy stay what they are
     whatever noise the training data had."""
-    from physdreamer.prediction import fresh_sequences
-    from physdreamer.pretrain import collect as collect_pretraining
+    from physdreamer.runs.prediction import fresh_sequences
+    from physdreamer.runs.pretrain import collect as collect_pretraining
 
     def cfg(noise: float):
         return compose_cfg("experiment=smoke", "dynamics=learned", "progress=false",

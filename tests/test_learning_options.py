@@ -14,12 +14,12 @@ from tensordict import TensorDict
 
 from envs.shore_following import distance_reward as simulator_distance_reward
 from envs.shore_following import velocity_reward as simulator_velocity_reward
-from physdreamer.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
-from physdreamer.imagination import imagine
-from physdreamer.learner import Learner
-from physdreamer.losses import KLOptions, PercentileScale, ValueLoss, kl_loss
-from physdreamer.models import BoundedNormalActor, LaserEncoder, TanhNormalActor
-from physdreamer.world_model import distance_reward, velocity_reward
+from physdreamer.agent.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
+from physdreamer.agent.imagination import imagine
+from physdreamer.agent.learner import Learner
+from physdreamer.agent.losses import KLOptions, PercentileScale, ValueLoss, kl_loss
+from physdreamer.agent.models import BoundedNormalActor, LaserEncoder, TanhNormalActor
+from physdreamer.agent.world_model import distance_reward, velocity_reward
 
 
 def test_symlog_inverts_and_twohot_encodes_a_target_exactly():
@@ -393,8 +393,8 @@ def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, 
 
 
 def test_held_random_prefill_holds_each_action_and_moves_the_boat(tmp_path):
-    from physdreamer.data import reopen_replay
-    from physdreamer.train import train
+    from physdreamer.runs.replay import reopen_replay
+    from physdreamer.runs.train import train
 
     overrides = ["experiment=smoke", "train.env_steps=1000", "train.prefill_episodes=2",
                  "eval.max_steps=20", "eval.warmup=5", "threads=1", "train.plots=false"]

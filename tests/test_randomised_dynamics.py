@@ -24,14 +24,14 @@ from conftest import (
 from envs.robots import Heron, Husky
 from physdreamer import config as schema
 from physdreamer.agent import PhysDreamerAgent
-from physdreamer.build import build_agent
-from physdreamer.dynamics.analytic import analytic_dynamics
-from physdreamer.dynamics.randomised import (
+from physdreamer.agent.dynamics.analytic import analytic_dynamics
+from physdreamer.agent.dynamics.randomised import (
     RandomisedHeronDynamics,
     RandomisedHuskyDynamics,
     randomised_dynamics,
 )
-from physdreamer.imagination import imagine
+from physdreamer.agent.imagination import imagine
+from physdreamer.runs.build import build_agent
 
 ROBOTS = ("heron", "husky")
 

@@ -22,17 +22,17 @@ from torch import nn
 
 from envs.shore_following import ShoreFollowingEnv
 from physdreamer import config as schema
-from physdreamer.checkpoint import (
+from physdreamer.results.plots import learning_curves
+from physdreamer.runs.checkpoint import (
     load_checkpoint,
     previous_path,
     read_checkpoint,
     save_checkpoint,
 )
-from physdreamer.data import make_replay, reopen_replay, save_replay
-from physdreamer.logging import FIELDS, MetricsLogger, read_metrics
-from physdreamer.plots import learning_curves
-from physdreamer.runtime import GracefulStop
-from physdreamer.train import train
+from physdreamer.runs.metrics import FIELDS, MetricsLogger, read_metrics
+from physdreamer.runs.replay import make_replay, reopen_replay, save_replay
+from physdreamer.runs.runtime import GracefulStop
+from physdreamer.runs.train import train
 
 #: the smoke preset, one episode of training, one short evaluation, one thread
 FAST = (

@@ -17,11 +17,8 @@ from conftest import compose_cfg, launch, ok
 from omegaconf import OmegaConf
 
 from physdreamer.config import ReportConf, validate
-from physdreamer.evaluate import summarize
-from physdreamer.logging import read_metrics
-from physdreamer.modes import MODES, evaluate_run
-from physdreamer.plots import learning_curves, metric_family
-from physdreamer.report import (
+from physdreamer.results.plots import learning_curves, metric_family
+from physdreamer.results.report import (
     METRICS,
     Evaluation,
     ReportError,
@@ -30,6 +27,9 @@ from physdreamer.report import (
     splitting_keys,
     write_report,
 )
+from physdreamer.runs.evaluate import summarize
+from physdreamer.runs.metrics import read_metrics
+from physdreamer.runs.modes import MODES, evaluate_run
 
 #: one episode of training, a 60-step evaluation, one thread
 FAST = (

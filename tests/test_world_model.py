@@ -7,10 +7,10 @@ import pytest
 import torch
 from conftest import SMALL_DYNAMICS, make_agent
 
-from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
-from physdreamer.learner import Learner
-from physdreamer.models import LaserDecoder, LaserEncoder, TanhNormalActor
-from physdreamer.rssm import RSSM, filter_sequence
+from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
+from physdreamer.agent.learner import Learner
+from physdreamer.agent.models import LaserDecoder, LaserEncoder, TanhNormalActor
+from physdreamer.agent.rssm import RSSM, filter_sequence
 
 
 def test_laser_encoder_and_decoder_have_the_paper_shapes():

@@ -1,5 +1,5 @@
 # PhysDreamer (the paper): environment RSSM over the laser driven by x, dynamics slot driven by the
-# action. Every size and option of physdreamer.agent._Agent is listed (values: the paper / Dreamer
+# action. Every size and option of physdreamer.agent.agents._Agent is listed (values: the paper / Dreamer
 # v1); the CPU presets (conf/experiment/) override the learning options that make it learn here.
 name: physdreamer
 uses_dynamics: true

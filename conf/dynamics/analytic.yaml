@@ -5,7 +5,7 @@ train_every: 0
 train_steps: 0
 lr: 0.0
 model:
-  _target_: physdreamer.dynamics.analytic.analytic_dynamics
+  _target_: physdreamer.agent.dynamics.analytic.analytic_dynamics
   robot: ${robot.name}
   damping_scale: 1.0
   current_speed: 0.0

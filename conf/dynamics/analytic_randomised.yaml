@@ -7,7 +7,7 @@ train_every: 0
 train_steps: 0
 lr: 0.0
 model:
-  _target_: physdreamer.dynamics.randomised.randomised_dynamics
+  _target_: physdreamer.agent.dynamics.randomised.randomised_dynamics
   robot: ${robot.name}
   damping_scale: [1.0, 2.5]   # U[low, high]; the Husky's lag is scaled by it
   current_speed: [0.0, 0.5]   # m/s, U[low, high] (Heron only)

@@ -6,7 +6,7 @@ train_every: 0
 train_steps: 0
 lr: 0.0
 model:
-  _target_: physdreamer.dynamics.learned.load_frozen_dynamics
+  _target_: physdreamer.agent.dynamics.learned.load_frozen_dynamics
   checkpoint: ${..checkpoint}
   robot: ${robot.name}
 pretrain:          # with checkpoint=pretrain: the slot it pretrains, over learned.yaml (null keeps

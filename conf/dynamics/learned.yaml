@@ -6,7 +6,7 @@ train_steps: 50    # dynamics updates per session
 lr: 2.0e-4
 overshoot: 0       # steps of open-loop prior rollout the x reconstruction also trains on (0: none)
 model:
-  _target_: physdreamer.dynamics.learned.LearnedDynamics
+  _target_: physdreamer.agent.dynamics.learned.LearnedDynamics
   stoch: 5
   deter: 50
   hidden: 50

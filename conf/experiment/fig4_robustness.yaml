@@ -35,4 +35,4 @@ hydra:
       seed: 0,1,2
   callbacks:
     report:
-      _target_: physdreamer.callbacks.ReportWhenDone
+      _target_: physdreamer.runs.callbacks.ReportWhenDone

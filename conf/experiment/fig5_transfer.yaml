@@ -40,4 +40,4 @@ hydra:
       seed: 0,1,2
   callbacks:
     report:
-      _target_: physdreamer.callbacks.ReportWhenDone
+      _target_: physdreamer.runs.callbacks.ReportWhenDone

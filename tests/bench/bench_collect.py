@@ -1,4 +1,4 @@
-"""Pretraining collection: ms per env step of ``physdreamer.pretrain.collect`` (TorchRL
+"""Pretraining collection: ms per env step of ``physdreamer.runs.pretrain.collect`` (TorchRL
 ``Collector`` over the ``GymWrapper`` env and its transforms, the policy call, the replay's
 ``extend`` and its save) for each ``--policies`` entry, against ``env.step`` of the same Gymnasium
 env with random actions (``bench_env.steps_per_second``), measured in the same run. Prints a
@@ -28,8 +28,8 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 
 import envs  # noqa: E402, F401  (registers the Gymnasium ids)
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
-from physdreamer.environment import env_kwargs  # noqa: E402
-from physdreamer.pretrain import collect  # noqa: E402
+from physdreamer.runs.environment import env_kwargs  # noqa: E402
+from physdreamer.runs.pretrain import collect  # noqa: E402
 
 
 def main() -> None:

@@ -15,8 +15,8 @@ from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import RandomPolicy
 
 import physdreamer.config  # noqa: F401  (registers the schema)
-from physdreamer.environment import make_env, scripted_policy
-from physdreamer.evaluate import evaluate
+from physdreamer.runs.environment import make_env, scripted_policy
+from physdreamer.runs.evaluate import evaluate
 
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
 

@@ -37,9 +37,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _reference_dreamer import reference_update_fn  # noqa: E402
 
 from physdreamer.agent import DreamerAgent, PhysDreamerAgent  # noqa: E402
-from physdreamer.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics  # noqa: E402
-from physdreamer.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
-from physdreamer.learner import Learner  # noqa: E402
+from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics  # noqa: E402
+from physdreamer.agent.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
+from physdreamer.agent.learner import Learner  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
@@ -76,9 +76,9 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
 
 def preset_learner(overrides: list[str]) -> Learner:
     """The agent and learner of ``launch.py <overrides>`` (its config, built by
-    ``physdreamer.build``), at the preset's own sizes and options."""
+    ``physdreamer.runs.build``), at the preset's own sizes and options."""
     import physdreamer.config  # noqa: F401  (registers the schema)
-    from physdreamer.build import build_agent, build_learner
+    from physdreamer.runs.build import build_agent, build_learner
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=overrides)

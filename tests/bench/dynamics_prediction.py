@@ -3,7 +3,7 @@
 For each robot: collect ``--train-steps`` of ``--train-policy`` data, pretrain a learned dynamics
 model per KL variant (``mode=pretrain_dynamics``'s code), then filter ``observed`` = 5 steps and
 predict 45 open-loop on fresh slices of *other* policies on unseen random lakes
-(``physdreamer.prediction``, which ``mode=report`` uses too). Prints the mean absolute error of
+(``physdreamer.runs.prediction``, which ``mode=report`` uses too). Prints the mean absolute error of
 u, v, r per model and test policy, next to constant velocity (the last observed x held) and the
 ratio model / constant (the goal: <= 0.5 on each component; nan where constant velocity itself
 errs by < 0.01, e.g. the Husky's lateral velocity, always 0).
@@ -32,12 +32,12 @@ from hydra.utils import instantiate  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
-from physdreamer.data import sample_slices  # noqa: E402
-from physdreamer.dynamics.analytic import analytic_dynamics  # noqa: E402
-from physdreamer.learner import pretrain_dynamics  # noqa: E402
-from physdreamer.losses import KLOptions  # noqa: E402
-from physdreamer.prediction import fresh_sequences, prediction_errors  # noqa: E402
-from physdreamer.pretrain import collect, dynamics_kl, weight_average  # noqa: E402
+from physdreamer.agent.dynamics.analytic import analytic_dynamics  # noqa: E402
+from physdreamer.agent.learner import pretrain_dynamics  # noqa: E402
+from physdreamer.agent.losses import KLOptions  # noqa: E402
+from physdreamer.runs.prediction import fresh_sequences, prediction_errors  # noqa: E402
+from physdreamer.runs.pretrain import collect, dynamics_kl, weight_average  # noqa: E402
+from physdreamer.runs.replay import sample_slices  # noqa: E402
 
 TEST_POLICIES = ("scripted", "noisy", "random")
 

@@ -9,7 +9,7 @@ the world model is what prefers it.
         [--starts scripted|actor] [--train-actor 300 --train-on replay|recent|starts]
         [--scale 0.8]
 
-A transfer run (``mode=transfer``) is read as :func:`physdreamer.transfer.transfer` built it:
+A transfer run (``mode=transfer``) is read as :func:`physdreamer.runs.transfer.transfer` built it:
 its source run's architecture and replay, its own robot and dynamics slot. ``--scale`` adds the
 actor's mode times each factor: for the Husky (speed and yaw-rate commands) the same path at
 that fraction of the speed, i.e. whether the model prefers a slower policy than the actor's.
@@ -28,16 +28,16 @@ import torch
 from torch import nn
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from physdreamer.build import build_agent, checkpoint_meta
-from physdreamer.checkpoint import load_checkpoint
+from physdreamer.agent.learner import Learner
+from physdreamer.agent.losses import ActorLoss
+from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward, velocity_reward
 from physdreamer.config import run_folder_config
-from physdreamer.data import recent_replay, reopen_replay, sample_slices
-from physdreamer.environment import scripted_policy
-from physdreamer.learner import Learner
-from physdreamer.losses import ActorLoss
-from physdreamer.report import effective_config
-from physdreamer.train import RECURRENT_KEYS, Run, evaluation_env
-from physdreamer.world_model import TARGET_DISTANCE, distance_reward, velocity_reward
+from physdreamer.results.report import effective_config
+from physdreamer.runs.build import build_agent, checkpoint_meta
+from physdreamer.runs.checkpoint import load_checkpoint
+from physdreamer.runs.environment import scripted_policy
+from physdreamer.runs.replay import recent_replay, reopen_replay, sample_slices
+from physdreamer.runs.train import RECURRENT_KEYS, Run, evaluation_env
 
 CONSTANT_ACTIONS = {
     "spin left (-1, 1)": (-1.0, 1.0),

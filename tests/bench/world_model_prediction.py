@@ -31,13 +31,13 @@ sys.path.insert(0, str(ROOT))
 from hydra import compose, initialize_config_dir  # noqa: E402
 
 import physdreamer.config  # noqa: E402, F401  (registers the schema)
-from physdreamer.build import build_agent  # noqa: E402
-from physdreamer.checkpoint import load_checkpoint  # noqa: E402
+from physdreamer.agent.learner import Learner  # noqa: E402
+from physdreamer.agent.losses import gaussian_kl  # noqa: E402
+from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward  # noqa: E402
 from physdreamer.config import run_folder_config  # noqa: E402
-from physdreamer.data import reopen_replay, sample_slices  # noqa: E402
-from physdreamer.learner import Learner  # noqa: E402
-from physdreamer.losses import gaussian_kl  # noqa: E402
-from physdreamer.world_model import TARGET_DISTANCE, distance_reward  # noqa: E402
+from physdreamer.runs.build import build_agent  # noqa: E402
+from physdreamer.runs.checkpoint import load_checkpoint  # noqa: E402
+from physdreamer.runs.replay import reopen_replay, sample_slices  # noqa: E402
 
 
 def r_distance(model, feature: torch.Tensor, x: torch.Tensor) -> torch.Tensor:

@@ -19,8 +19,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer, Transform
 
-from physdreamer.models import TanhNormalActor
-from physdreamer.world_model import WorldModel
+from physdreamer.agent.models import TanhNormalActor
+from physdreamer.agent.world_model import WorldModel
 
 RECURRENT = "recurrent"
 

@@ -13,17 +13,17 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from physdreamer.build import trained_agent
 from physdreamer.config import condition, condition_name, run_folder_config, with_groups
-from physdreamer.plots import reward_boxplot, trajectories
-from physdreamer.report import SETTINGS_SUFFIX
-from physdreamer.train import Run, run_evaluation
-from physdreamer.transfer import target_config
+from physdreamer.results.plots import reward_boxplot, trajectories
+from physdreamer.results.report import SETTINGS_SUFFIX
+from physdreamer.runs.build import trained_agent
+from physdreamer.runs.train import Run, run_evaluation
+from physdreamer.runs.transfer import target_config
 
 
 def run_agent(folder: Path) -> tuple[DictConfig, nn.Module]:
     """A run folder's config (the robot and conditions it acts under) and its trained agent:
-    a transfer run's as :func:`physdreamer.transfer.transfer` built it, and for a folder of
+    a transfer run's as :func:`physdreamer.runs.transfer.transfer` built it, and for a folder of
     ``mode=eval`` of another run (``run_dir``, e.g. Fig. 5's direct/) that run's."""
     cfg = run_folder_config(folder)
     agent_cfg, checkpoint = cfg, folder / "checkpoint.pt"

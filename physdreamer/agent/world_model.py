@@ -33,10 +33,10 @@ from envs.shore_following import (
     REVERSING_SPEED,
     TARGET_DISTANCE,
 )
-from physdreamer.dynamics.base import DynamicsModel
-from physdreamer.heads import MSEHead
-from physdreamer.models import LaserDecoder, LaserEncoder, inverse_range
-from physdreamer.rssm import RSSM, filter_sequence, open_loop_windows, roll_prior
+from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.heads import MSEHead
+from physdreamer.agent.models import LaserDecoder, LaserEncoder, inverse_range
+from physdreamer.agent.rssm import RSSM, filter_sequence, open_loop_windows, roll_prior
 
 ENV_INPUTS = ("proprio", "action")
 REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")

@@ -16,12 +16,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 
-from physdreamer.agent import open_loop_errors, predict_open_loop
-from physdreamer.build import trained_agent
+from physdreamer.agent.agents import open_loop_errors, predict_open_loop
+from physdreamer.agent.dynamics.base import DynamicsModel
 from physdreamer.config import EPISODE_STEPS
-from physdreamer.data import sample_slices
-from physdreamer.dynamics.base import DynamicsModel
-from physdreamer.pretrain import collect
+from physdreamer.runs.build import trained_agent
+from physdreamer.runs.pretrain import collect
+from physdreamer.runs.replay import sample_slices
 
 #: the lake seed of each test policy's sequences (training runs draw theirs from seed 0, 1, ...)
 TEST_SEEDS = {"scripted": 101, "noisy": 102, "random": 103, "mixed": 104}

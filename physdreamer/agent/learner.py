@@ -17,8 +17,8 @@ from tensordict import TensorDict
 from torch import nn
 from tqdm.auto import tqdm
 
-from physdreamer.dynamics.learned import LearnedDynamics
-from physdreamer.losses import DynamicsLoss, KLOptions
+from physdreamer.agent.dynamics.learned import LearnedDynamics
+from physdreamer.agent.losses import DynamicsLoss, KLOptions
 
 OPTIMIZERS = ("model", "dynamics", "actor", "value")
 

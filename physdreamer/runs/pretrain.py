@@ -17,7 +17,10 @@ from torch import nn
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 
-from physdreamer.agent import predict_open_loop
+from physdreamer.agent.agents import predict_open_loop
+from physdreamer.agent.dynamics.learned import LearnedDynamics, save_dynamics
+from physdreamer.agent.learner import pretrain_dynamics
+from physdreamer.agent.losses import KLOptions
 from physdreamer.config import (
     pretrained_checkpoint,
     pretrained_dynamics,
@@ -25,14 +28,11 @@ from physdreamer.config import (
     save_config,
     with_groups,
 )
-from physdreamer.data import make_replay, sample_slices, save_replay
-from physdreamer.dynamics.learned import LearnedDynamics, save_dynamics
-from physdreamer.environment import make_env, scripted_policy
-from physdreamer.learner import pretrain_dynamics
-from physdreamer.logging import MetricsLogger
-from physdreamer.losses import KLOptions
-from physdreamer.plots import learning_curves, proprio_prediction
-from physdreamer.runtime import progress, seed_everything
+from physdreamer.results.plots import learning_curves, proprio_prediction
+from physdreamer.runs.environment import make_env, scripted_policy
+from physdreamer.runs.metrics import MetricsLogger
+from physdreamer.runs.replay import make_replay, sample_slices, save_replay
+from physdreamer.runs.runtime import progress, seed_everything
 
 #: data-collection policies of ``pretrain.policy`` (None: TorchRL's uniform random policy)
 #: (robot, seed, action noise) -> policy

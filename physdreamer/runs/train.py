@@ -14,16 +14,16 @@ from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
-from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
-from physdreamer.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+from physdreamer.agent.policy import RECURRENT
 from physdreamer.config import EPISODE_STEPS, learning_settings, settings_differences
-from physdreamer.data import make_replay, reopen_replay, sample_slices, save_replay
-from physdreamer.environment import make_env, scripted_policy
-from physdreamer.evaluate import evaluate
-from physdreamer.logging import MetricsLogger
-from physdreamer.plots import learning_curves, proprio_prediction
-from physdreamer.policy import RECURRENT
-from physdreamer.runtime import GracefulStop, progress, seed_everything, torch_threads
+from physdreamer.results.plots import learning_curves, proprio_prediction
+from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
+from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+from physdreamer.runs.environment import make_env, scripted_policy
+from physdreamer.runs.evaluate import evaluate
+from physdreamer.runs.metrics import MetricsLogger
+from physdreamer.runs.replay import make_replay, reopen_replay, sample_slices, save_replay
+from physdreamer.runs.runtime import GracefulStop, progress, seed_everything, torch_threads
 
 RECURRENT_KEYS = (RECURRENT, ("next", RECURRENT))  # the policy's filter state: not data
 

@@ -10,8 +10,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch import nn
 
-from physdreamer.checkpoint import load_checkpoint
-from physdreamer.learner import Learner
+from physdreamer.agent.learner import Learner
+from physdreamer.runs.checkpoint import load_checkpoint
 
 ACTION_DIM = 2
 

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from physdreamer.models import mlp
+from physdreamer.agent.models import mlp
 
 HEADS = ("mse", "symlog", "twohot", "twohot_linear")
 

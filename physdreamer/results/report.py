@@ -42,15 +42,15 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from physdreamer.config import group_option, run_folder_config, with_groups
-from physdreamer.evaluate import COMPONENTS
-from physdreamer.plots import prediction_errors_plot, robustness_boxplot, transfer_figure
-from physdreamer.prediction import (
+from physdreamer.results.plots import prediction_errors_plot, robustness_boxplot, transfer_figure
+from physdreamer.runs.evaluate import COMPONENTS
+from physdreamer.runs.prediction import (
     error_curves,
     fresh_sequences,
     prediction_errors,
     trained_dynamics,
 )
-from physdreamer.transfer import target_config
+from physdreamer.runs.transfer import target_config
 
 #: config keys (a prefix covers its subtree) that never split runs into groups
 BOOKKEEPING = (
@@ -194,7 +194,7 @@ def _ignored(key: str, ignore: Iterable[str]) -> bool:
 def effective_config(cfg: DictConfig) -> DictConfig:
     """What a run trained with: its own config, but for a transfer run its source run's
     (the agent's architecture and learner) with this run's robot, dynamics, perturbation, eval,
-    transfer, mode and seed, as :func:`physdreamer.transfer.transfer` builds it; its own
+    transfer, mode and seed, as :func:`physdreamer.runs.transfer.transfer` builds it; its own
     config when the source run folder is gone."""
     if cfg.get("mode") != "transfer" or not cfg.transfer.get("source_run"):
         return cfg
@@ -239,7 +239,7 @@ def load_run(path: Path, ignore: Iterable[str] = ()) -> RunFolder:
 def metric_steps(arrays: Mapping[str, np.ndarray], warmup: int) -> dict[str, np.ndarray]:
     """The per-step values ``[episodes * (T - warmup)]`` of each of :data:`METRICS` in an
     eval ``.npz`` (``[episodes, T]`` arrays; ``proprio`` ``[episodes, T, 3]``), after the
-    warm-up as :func:`physdreamer.evaluate.summarize` takes it."""
+    warm-up as :func:`physdreamer.runs.evaluate.summarize` takes it."""
     w = min(warmup, np.asarray(arrays["reward"]).shape[1] - 1)
     out = {
         k: np.asarray(arrays[k])[:, w:].ravel()
@@ -252,7 +252,7 @@ def metric_steps(arrays: Mapping[str, np.ndarray], warmup: int) -> dict[str, np.
 
 
 def step_stats(values: np.ndarray) -> dict[str, float]:
-    """Mean, std, q10, q90 of ``values`` ``[N]`` (:func:`physdreamer.evaluate.summarize`'s)."""
+    """Mean, std, q10, q90 of ``values`` ``[N]`` (:func:`physdreamer.runs.evaluate.summarize`'s)."""
     return {
         "mean": float(values.mean()),
         "std": float(values.std()),

@@ -2,9 +2,9 @@
 through the dynamics prior (physics engine) and the environment prior (renderer).
 
 One code path for every slot (learned, frozen, analytic) and for the single-RSSM baselines: the
-world model's :meth:`~physdreamer.world_model.WorldModel.imagine_step` does the wiring. The loop
-allocates no TensorDict: it carries plain tensors, draws all its noise up front and stacks the
-trajectory once at the end.
+world model's :meth:`~physdreamer.agent.world_model.WorldModel.imagine_step` does the wiring.
+The loop allocates no TensorDict: it carries plain tensors, draws all its noise up front and
+stacks the trajectory once at the end.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
-from physdreamer.world_model import WorldModel
+from physdreamer.agent.world_model import WorldModel
 
 
 def imagine(

@@ -13,7 +13,7 @@ all run the plain analytic slot's equations with nominal parameters: the initial
 zero and the posterior step keeps the belief.
 
 When they are drawn: at an imagination start (:meth:`imagine_start`, which
-``physdreamer.imagination.imagine`` calls on the filtered start latents), one independent draw
+``physdreamer.agent.imagination.imagine`` calls on the filtered start latents), one independent draw
 per imagined trajectory, held for its whole rollout. ``k ~ U[damping_scale]``, the current's
 speed ``~ U[current_speed]`` and its direction relative to the robot's heading at the start
 ``~ U[current_direction]`` (default: the whole circle).
@@ -35,8 +35,8 @@ from collections.abc import Sequence
 import torch
 
 from envs.params import MAX_DAMPING_SCALE, SUBSTEP_DT, HeronParams, HuskyParams
-from physdreamer.dynamics.analytic import AnalyticHeronDynamics, AnalyticHuskyDynamics
-from physdreamer.dynamics.base import DynamicsModel
+from physdreamer.agent.dynamics.analytic import AnalyticHeronDynamics, AnalyticHuskyDynamics
+from physdreamer.agent.dynamics.base import DynamicsModel
 
 FULL_CIRCLE = (-math.pi, math.pi)
 
@@ -214,7 +214,7 @@ def randomised_dynamics(
 ) -> DynamicsModel:
     """The randomised analytic dynamics of ``robot`` ("heron" | "husky"), ranges as in
     :class:`RandomisedHeronDynamics`. The ``current_*`` ranges are ignored for the Husky (one
-    config serves both, as for :func:`~physdreamer.dynamics.analytic.analytic_dynamics`)."""
+    config serves both, as for :func:`~physdreamer.agent.dynamics.analytic.analytic_dynamics`)."""
     common = dict(params=params, damping_scale=damping_scale, std=std,
                   straight_through=straight_through)
     if robot == "heron":

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from envs.params import SUBSTEP_DT, SUBSTEPS, HeronParams, HuskyParams
-from physdreamer.dynamics.base import DynamicsModel
+from physdreamer.agent.dynamics.base import DynamicsModel
 
 
 def slew_step(

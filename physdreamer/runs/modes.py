@@ -6,26 +6,26 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from physdreamer.comparison import transfer_comparison
-from physdreamer.conditions import evaluate_condition, evaluate_conditions, run_agent
-from physdreamer.pretrain import pretrain, with_pretrained_dynamics
-from physdreamer.report import ReportError, write_report
-from physdreamer.train import Run, train, training_finished
-from physdreamer.transfer import transfer
+from physdreamer.results.report import ReportError, write_report
+from physdreamer.runs.comparison import transfer_comparison
+from physdreamer.runs.conditions import evaluate_condition, evaluate_conditions, run_agent
+from physdreamer.runs.pretrain import pretrain, with_pretrained_dynamics
+from physdreamer.runs.train import Run, train, training_finished
+from physdreamer.runs.transfer import transfer
 
 
 def evaluate_run(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     """``mode=eval run_dir=...``: the run's agent under this command's ``perturbation`` (any
     option, any value overridden) and ``eval`` settings, written into the run folder by
     :func:`evaluate_condition`; an evaluation already there is done again. A transfer run
-    is evaluated with the agent it trained (:func:`physdreamer.conditions.run_agent`)."""
+    is evaluated with the agent it trained (:func:`physdreamer.runs.conditions.run_agent`)."""
     run = Run(cfg.run_dir)
     run_cfg, agent = run_agent(run.root)
     return evaluate_condition(run_cfg, agent, run, cfg.perturbation, cfg.eval, cfg.seed)
 
 
 def train_and_evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
-    """``mode=train``: :func:`physdreamer.train.train` in ``run_dir`` (continuing its
+    """``mode=train``: :func:`physdreamer.runs.train.train` in ``run_dir`` (continuing its
     checkpoint; a finished training is recognised from the checkpoint and skipped), then the
     trained agent under each of ``eval.conditions`` (:func:`evaluate_conditions`). Returns the
     last training evaluation (empty when skipped). A frozen slot with
@@ -42,7 +42,7 @@ def train_and_evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]
 
 def report(cfg: DictConfig, run_dir: str | Path) -> Path:
     """``mode=report report.dir=<folder>``: results.csv, results.md and the figures of every run
-    folder under it (:func:`physdreamer.report.write_report`); a folder without run folders
+    folder under it (:func:`physdreamer.results.report.write_report`); a folder without run folders
     exits with ``report error: ...``."""
     try:
         return write_report(cfg.report)

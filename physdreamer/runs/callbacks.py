@@ -18,7 +18,7 @@ class ReportWhenDone(Callback):
     apply (``report.prediction=false`` ...), but ``report.dir`` is the sweep folder."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from physdreamer.report import ReportError, write_report
+        from physdreamer.results.report import ReportError, write_report
 
         options = OmegaConf.merge(
             OmegaConf.structured(ReportConf), config.report, {"dir": str(config.hydra.sweep.dir)}

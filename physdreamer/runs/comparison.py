@@ -26,14 +26,6 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from physdreamer.build import trained_agent
-from physdreamer.checkpoint import read_checkpoint
-from physdreamer.conditions import (
-    evaluate_condition,
-    evaluation_done,
-    evaluation_settings,
-    run_agent,
-)
 from physdreamer.config import (
     TransferConf,
     group_option,
@@ -41,10 +33,18 @@ from physdreamer.config import (
     save_config,
     with_groups,
 )
-from physdreamer.pretrain import pretrain_once
-from physdreamer.report import SETTINGS_SUFFIX
-from physdreamer.train import Run, run_evaluation, train, training_finished
-from physdreamer.transfer import transfer
+from physdreamer.results.report import SETTINGS_SUFFIX
+from physdreamer.runs.build import trained_agent
+from physdreamer.runs.checkpoint import read_checkpoint
+from physdreamer.runs.conditions import (
+    evaluate_condition,
+    evaluation_done,
+    evaluation_settings,
+    run_agent,
+)
+from physdreamer.runs.pretrain import pretrain_once
+from physdreamer.runs.train import Run, run_evaluation, train, training_finished
+from physdreamer.runs.transfer import transfer
 
 NO_TRANSFER = OmegaConf.structured(TransferConf(name="none", source_run=None))
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import torch
 
-from physdreamer.dynamics.base import DynamicsModel
-from physdreamer.models import mlp
-from physdreamer.rssm import RSSM
+from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.models import mlp
+from physdreamer.agent.rssm import RSSM
 
 CHECKPOINT_KIND = "learned_dynamics"
 

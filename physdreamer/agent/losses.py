@@ -18,17 +18,17 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import LossModule
 
-from physdreamer.data import check_finite
-from physdreamer.dynamics.learned import LearnedDynamics
-from physdreamer.heads import MSEHead
-from physdreamer.imagination import imagine
-from physdreamer.rssm import open_loop_windows, roll_prior
-from physdreamer.world_model import (
+from physdreamer.agent.dynamics.learned import LearnedDynamics
+from physdreamer.agent.heads import MSEHead
+from physdreamer.agent.imagination import imagine
+from physdreamer.agent.rssm import open_loop_windows, roll_prior
+from physdreamer.agent.world_model import (
     WorldModel,
     observed_sequence,
     previous_sequence,
     reset_mask,
 )
+from physdreamer.runs.replay import check_finite
 
 
 def gaussian_kl(

@@ -17,13 +17,19 @@ from torchrl.envs import Transform
 
 from envs.lidar import beam_angles
 from envs.shore_following import LASER_MAX_RANGE
-from physdreamer.dynamics.base import DynamicsModel
-from physdreamer.heads import make_head
-from physdreamer.losses import ActorLoss, KLOptions, PercentileScale, ValueLoss, WorldModelLoss
-from physdreamer.models import LaserDecoder, LaserEncoder, make_actor
-from physdreamer.policy import FilterPolicy, make_primer
-from physdreamer.rssm import RSSM, filter_sequence, roll_prior
-from physdreamer.world_model import WorldModel, reset_mask, reward_input_dim
+from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.heads import make_head
+from physdreamer.agent.losses import (
+    ActorLoss,
+    KLOptions,
+    PercentileScale,
+    ValueLoss,
+    WorldModelLoss,
+)
+from physdreamer.agent.models import LaserDecoder, LaserEncoder, make_actor
+from physdreamer.agent.policy import FilterPolicy, make_primer
+from physdreamer.agent.rssm import RSSM, filter_sequence, roll_prior
+from physdreamer.agent.world_model import WorldModel, reset_mask, reward_input_dim
 
 PROPRIO_DIM = 3
 #: how imagination advances the environment prior: a sample (Dreamer) or its mean
@@ -34,11 +40,11 @@ class _Agent(nn.Module):
     """World model + actor + value, with their losses and the acting policy.
 
     Every size and option is a keyword with the paper's / Dreamer v1's value as default; the
-    robust alternatives (``heads.py``, :class:`~physdreamer.models.BoundedNormalActor`,
-    :class:`~physdreamer.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
+    robust alternatives (``heads.py``, :class:`~physdreamer.agent.models.BoundedNormalActor`,
+    :class:`~physdreamer.agent.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
     ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
     the value that supplies the lambda-return targets (0: none, v1). ``replay_value_scale``:
-    weight of the replay value loss on real rewards (:class:`~physdreamer.losses.ValueLoss`;
+    weight of the replay value loss on real rewards (:class:`~physdreamer.agent.losses.ValueLoss`;
     0: none, v1; DreamerV3: 0.3).
     """
 

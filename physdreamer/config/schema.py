@@ -192,7 +192,7 @@ class ReportConf:
     prediction_policy: str = "noisy"  # the test sequences' controller (a pretrain.policy)
     prediction_sequences: int = 16  # test sequences of 50 steps per robot and perturbation
     # further config keys (dotted; a prefix covers its subtree) never used to split runs into
-    # groups, besides the bookkeeping keys of physdreamer.report.BOOKKEEPING
+    # groups, besides the bookkeeping keys of physdreamer.results.report.BOOKKEEPING
     ignore: list[str] = field(default_factory=list)
 
 
@@ -694,7 +694,7 @@ def with_groups(cfg: DictConfig, **groups: DictConfig) -> DictConfig:
 # ---------------------------------------------------------------- group options and conditions
 
 #: the project's config folder (launch.py's ``config_path``)
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 _SCHEMAS = {"perturbation": PerturbationConf, "robot": RobotConf, "dynamics": DynamicsConf}
 
 

@@ -10,14 +10,14 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from physdreamer.build import build_agent, build_learner, checkpoint_meta, resolve_device
-from physdreamer.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.config import run_folder_config, with_groups
-from physdreamer.data import reopen_replay, sample_slices
-from physdreamer.logging import MetricsLogger
-from physdreamer.plots import learning_curves, reward_boxplot, trajectories
-from physdreamer.runtime import GracefulStop, progress, seed_everything
-from physdreamer.train import Run, run_evaluation
+from physdreamer.results.plots import learning_curves, reward_boxplot, trajectories
+from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
+from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.runs.metrics import MetricsLogger
+from physdreamer.runs.replay import reopen_replay, sample_slices
+from physdreamer.runs.runtime import GracefulStop, progress, seed_everything
+from physdreamer.runs.train import Run, run_evaluation
 
 ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
