@@ -1,0 +1,70 @@
+"""The exploration bonus (Plan2Explore's ensemble disagreement): members agree where they were
+trained and disagree elsewhere, the bonus anneals, and the batched ensemble equals its members
+evaluated one by one."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from physdreamer.agent.exploration import Disagreement, Ensemble
+
+
+def test_the_batched_ensemble_equals_each_member_as_its_own_mlp():
+    torch.manual_seed(0)
+    ensemble = Ensemble(in_dim=6, out_dim=3, members=4, layers=2, units=16)
+    x = torch.randn(10, 6)
+    out = ensemble(x)
+    assert out.shape == (4, 10, 3)
+    for k in range(4):
+        h = x
+        for i, (w, b) in enumerate(zip(ensemble.weights, ensemble.biases, strict=True)):
+            h = h @ w[k] + b[k]
+            if i < 2:
+                h = torch.nn.functional.elu(h)
+        torch.testing.assert_close(out[k], h)
+
+
+def test_disagreement_falls_on_the_transitions_it_learned_and_stays_high_on_unseen_ones():
+    torch.manual_seed(0)
+    bonus = Disagreement(feature_dim=8, action_dim=2, target_dim=4, scale=1.0, units=32)
+    optimizer = torch.optim.Adam(bonus.parameters(), lr=3e-3)
+    seen_f, seen_a = torch.randn(256, 8) * 0.3, torch.full((256, 2), -0.5)  # "standing"
+    unseen_f, unseen_a = torch.randn(256, 8) * 0.3 + 2.0, torch.full((256, 2), 0.8)  # "moving"
+    target = torch.tanh(seen_f[:, :4] + seen_a.sum(-1, keepdim=True))
+    mask = torch.ones(256, dtype=torch.bool)
+    with torch.no_grad():
+        before = bonus.ensemble(torch.cat([seen_f, seen_a], -1)).var(0).mean()
+    for _ in range(300):
+        optimizer.zero_grad()
+        bonus.loss(seen_f, seen_a, target, mask).backward()
+        optimizer.step()
+    assert int(bonus.steps) == 300
+    with torch.no_grad():
+        seen = bonus.ensemble(torch.cat([seen_f, seen_a], -1)).var(0).mean()
+        unseen = bonus.ensemble(torch.cat([unseen_f, unseen_a], -1)).var(0).mean()
+    assert seen < 0.2 * before
+    assert unseen > 5 * seen
+    # the normalised bonus ranks them the same way, and the actor can follow its gradient
+    action = unseen_a.clone().requires_grad_()
+    value = bonus.bonus(unseen_f, action)
+    assert value.shape == (256, 1)
+    assert value.mean() > bonus.bonus(seen_f, seen_a).mean()
+    value.sum().backward()
+    assert action.grad.abs().sum() > 0
+
+
+def test_the_bonus_weight_anneals_linearly_to_zero_and_masked_steps_train_nothing():
+    bonus = Disagreement(feature_dim=3, action_dim=1, target_dim=2, scale=2.0, anneal_updates=4)
+    f, a, t = torch.randn(5, 3), torch.randn(5, 1), torch.randn(5, 2)
+    weights = []
+    for _ in range(6):
+        weights.append(bonus.weight())
+        bonus.loss(f, a, t, torch.ones(5, dtype=torch.bool))
+    assert weights == pytest.approx([2.0, 1.5, 1.0, 0.5, 0.0, 0.0])
+    masked = bonus.loss(f, a, t, torch.zeros(5, dtype=torch.bool))
+    assert masked.item() == 0.0
+    with pytest.raises(ValueError, match="members"):
+        Ensemble(3, 2, members=1, layers=1, units=4)
+    with pytest.raises(ValueError, match="scale"):
+        Disagreement(3, 1, 2, scale=0.0)
