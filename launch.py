@@ -1,4 +1,4 @@
-"""The one entry point: ``python launch.py [group=option ...] [key=value ...]`` (DESIGN §1).
+"""The one entry point: ``python launch.py [group=option ...] [key=value ...]`` (docs/design.md §1).
 
 Validates the composed config, then dispatches on ``mode``: train (default), eval,
 pretrain_dynamics, transfer. Each run writes into its own Hydra run folder under ``outputs/``.
@@ -14,7 +14,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from physdreamer import config as schema  # registers the schema and resolvers
+from physdreamer import config as schema
 
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
@@ -36,4 +36,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    schema.register()  # the schema and the resume_or resolver, before Hydra composes
     main()

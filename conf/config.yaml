@@ -1,14 +1,38 @@
-# physdreamer: the composition root. Groups say what varies; physdreamer/config.py holds the schemas.
+# physdreamer: the composition root. Groups say what varies; physdreamer/config/schema.py holds
+# the schemas. What bare `python launch.py` (`make run`) trains: PhysDreamer (its values:
+# conf/agent/physdreamer.yaml) on the analytic slot, learning from its own experience: a prefill
+# of twenty 500-step episodes of uniform random actions, each held 25 steps, then 100 updates of
+# 16 x 50 per episode; the critic and actor learn 10x and 3.75x faster than Dreamer v1's, the
+# model at 2e-3. experiment=demonstrations prefills with the scripted controller instead;
+# experiment=paper is the paper's setting, experiment=smoke a quick check of every part.
 defaults:
   - physdreamer_schema
   - robot: heron
   - perturbation: nominal
   - agent: physdreamer
-  - dynamics: learned
+  - dynamics: analytic
   - transfer: none
   - logger: csv
   - _self_
-  - experiment: demonstrations
+  - experiment: null
+
+velocity_reward: analytic     # r_velocity from the imagined velocity (learned: the reward head's)
+train:
+  env_steps: 40000
+  prefill_episodes: 20
+  prefill_policy: random
+  prefill_hold: 25
+  updates_per_episode: 100
+  batch_size: 16
+  seq_len: 50
+  eval_every_episodes: 2
+  checkpoint_every_updates: 100
+learner:
+  model_lr: 2.0e-3
+  value_lr: 8.0e-4
+  actor_lr: 3.0e-4
+eval:
+  episodes: 3
 
 hydra:
   job:

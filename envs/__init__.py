@@ -1,4 +1,4 @@
-"""The shore-following simulator (DESIGN §3), independent of torch.
+"""The shore-following simulator (docs/design.md §3), independent of torch.
 
 Importing the package registers ``ShoreFollowing-Heron-v0`` and ``ShoreFollowing-Husky-v0``
 (``max_episode_steps=500``) with Gymnasium.

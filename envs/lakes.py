@@ -1,4 +1,5 @@
-"""Lakes for shore following (DESIGN §3 "Lakes"): a shoreline polygon and the line to follow.
+"""Lakes for shore following (docs/design.md §3 "Lakes"): a shoreline polygon and the line to
+follow.
 
 Conventions: the shore is a closed counter-clockwise polygon (water on its left, land on its
 right), ~1 m segments, first vertex not repeated. The follow line is the inward offset of the

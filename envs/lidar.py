@@ -1,4 +1,4 @@
-"""2D laser scanner: rays cast in numpy against the shore segments (DESIGN §3 "Sensors").
+"""2D laser scanner: rays cast in numpy against the shore segments (docs/design.md §3 "Sensors").
 
 Segments have radius 0. Per-call work is kept small by a grid cache: for each cell of a grid
 over the segments' bounding box, the segments that any point of that cell can see within

@@ -1,5 +1,5 @@
 """The robots' physical parameters: the one source of truth for the simulator and the agent's
-analytic dynamics (``physdreamer.agent.dynamics.analytic``). Values from DESIGN §3."""
+analytic dynamics (``physdreamer.agent.dynamics.analytic``). Values from docs/design.md §3."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ ROBOTS: dict[str, type] = {"heron": HeronParams, "husky": HuskyParams}
 
 @dataclass(frozen=True)
 class Perturbation:
-    """What differs from the nominal task (DESIGN §3). Acts on the Heron; for the Husky,
+    """What differs from the nominal task (docs/design.md §3). Acts on the Heron; for the Husky,
     ``damping_scale`` scales its lag."""
 
     damping_scale: float = 1.0

@@ -1,4 +1,4 @@
-"""The simulated robots: pymunk bodies, actuator models and forces (DESIGN §3).
+"""The simulated robots: pymunk bodies, actuator models and forces (docs/design.md §3).
 
 One control step (``CONTROL_DT`` = 1/12 s) holds the action ``a`` constant over ``SUBSTEPS`` = 5
 physics substeps of h = ``SUBSTEP_DT`` = 1/60 s. Each substep, in this order:

@@ -1,4 +1,4 @@
-"""The shore-following task as a Gymnasium environment (DESIGN §3).
+"""The shore-following task as a Gymnasium environment (docs/design.md §3).
 
 The robot (Heron or Husky) must keep ``target_distance`` (10 m) from the shore of a lake while
 driving forward at its target speed. Observation: ``laser`` (n_beams,) ranges in m and

@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from tensordict import TensorDict
 from torchrl.envs import InitTracker, TransformedEnv
 
+from physdreamer import config
 from physdreamer.agent import DreamerAgent, PhysDreamerAgent
 from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
 from physdreamer.agent.dynamics.analytic import analytic_dynamics
@@ -24,6 +25,7 @@ from physdreamer.runs.environment import make_gym_env
 # The test models are small: one thread is as fast as two, and it avoids OpenMP's spin-wait
 # collapse (10x slower, measured) when the two cores are shared (pytest-xdist, other jobs).
 torch.set_num_threads(1)
+config.register()  # the schema and resolvers every composed config needs
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what ``launch.py`` runs under in the tests: offline, one OpenMP thread, unbuffered output
@@ -52,7 +54,7 @@ SMALL = dict(
     actor_units=24,
     horizon=5,
 )
-#: the CPU preset's learning options (conf/experiment/quick.yaml)
+#: the default's learning options (conf/agent/physdreamer.yaml)
 ROBUST = dict(
     actor="bounded_normal",
     entropy_scale=3e-4,

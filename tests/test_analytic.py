@@ -71,7 +71,7 @@ def test_the_perturbation_changes_the_prediction(robot):
     ("damping_scale", "command"), [(1.0, 0.40), (2.0, 0.57)], ids=["nominal", "damping_x2"]
 )
 def test_heron_cruise_command_holds_one_metre_per_second(damping_scale, command):
-    """DESIGN §3: ≈ 0.40 on both thrusters holds 1 m/s (0.57 with damping ×2)."""
+    """docs/design.md §3: ≈ 0.40 on both thrusters holds 1 m/s (0.57 with damping ×2)."""
     model = AnalyticHeronDynamics(damping_scale=damping_scale)
     state, belief = model.initial(torch.Size([1]))
     action = torch.full((1, 2), command)

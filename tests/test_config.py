@@ -48,28 +48,42 @@ def test_every_combination_composes_and_instantiates(robot, perturbation, checkp
         build_learner(cfg, model)
 
 
-@pytest.mark.parametrize("name", ["quick", "paper", "smoke", "fig5_transfer", "demonstrations"])
+@pytest.mark.parametrize(
+    "name", ["paper", "smoke", "fig4_robustness", "fig5_transfer", "demonstrations"]
+)
 def test_presets_compose(name):
     cfg = compose_cfg(f"experiment={name}", "transfer.source_run=x")
     schema.validate(cfg)
 
 
-def test_the_default_is_the_demonstrations_preset_quick_with_its_own_changes():
-    quick, demos = compose_cfg("experiment=quick"), compose_cfg("experiment=demonstrations")
-    assert compose_cfg() == demos  # what `make run` trains
-    assert demos.train.prefill_policy == "mixed" and demos.train.prefill_episodes == 20
-    assert demos.learner.value_lr == 8e-4 and demos.learner.actor_lr == 3e-4
-    assert demos.agent.model.distance_head == "twohot_linear"
-    assert quick.train.prefill_policy == "random"  # quick: from scratch
-    assert demos.agent.model.laser_input == "both" and demos.dynamics == quick.dynamics
-    assert demos.agent.model.actor == quick.agent.model.actor == "bounded_normal"
-    assert demos.agent.model.start_temperature == 5.0 and demos.agent.model.decode_stride == 2
-    assert quick.agent.model.start_temperature is None and quick.agent.model.decode_stride == 1
-    # the figure presets keep the settings their documented runs were trained with
+def test_the_default_learns_from_held_random_actions_and_demonstrations_change_only_its_prefill():
+    default, demos = compose_cfg(), compose_cfg("experiment=demonstrations")
+    assert default.dynamics.name == "analytic" and default.velocity_reward == "analytic"
+    assert default.train.prefill_policy == "random" and default.train.prefill_hold == 25
+    assert default.train.prefill_episodes == 20 and default.train.env_steps == 40_000
+    assert default.learner.value_lr == 8e-4 and default.learner.actor_lr == 3e-4
+    model = default.agent.model
+    assert model.actor == "bounded_normal" and model.distance_head == "twohot_linear"
+    assert model.start_temperature == 5.0 and model.decode_stride == 2
+    assert demos.train.prefill_policy == "mixed" and demos.train.env_steps == 30_000
+    demos.train.prefill_policy, demos.train.env_steps = "random", 40_000
+    assert demos == default  # nothing else
+    # the figure presets train the default's agent; the paper's values are experiment=paper
     for figure in ("fig4_robustness", "fig5_transfer"):
-        model = compose_cfg(f"experiment={figure}").agent.model
-        assert model.start_temperature is None and model.decode_stride == 1
-        assert model.distance_head == "twohot_linear"  # otherwise the default preset's
+        assert compose_cfg(f"experiment={figure}").agent.model == model
+    paper = compose_cfg("experiment=paper")
+    assert paper.agent.model.actor == "tanh_normal" and paper.agent.model.env_deter == 300
+    assert paper.dynamics.name == "learned" and paper.train.prefill_hold == 1
+
+
+def test_the_baselines_inherit_the_physdreamer_values_they_share():
+    physdreamer = compose_cfg().agent.model
+    for agent in ("dreamer", "dreamer_proprio"):
+        model = compose_cfg(f"agent={agent}").agent.model
+        assert model._target_ == "physdreamer.agent.DreamerAgent"
+        assert model.use_proprio == (agent == "dreamer_proprio") and model.reward_input == "env"
+        shared = set(physdreamer) - {"_target_", "reward_input"}
+        assert {k: model[k] for k in shared} == {k: physdreamer[k] for k in shared}
 
 
 @pytest.mark.parametrize("agent", AGENTS)
@@ -80,8 +94,8 @@ def test_every_agent_keyword_is_in_its_yaml_and_overridable_without_plus(agent):
                 "reward_input", "embed_proprio", "x_hat_timing"} - set(cfg.agent.model)
     accepted = set(schema.accepted_kwargs(get_method(cfg.agent.model._target_)))
     assert accepted - built_in <= set(cfg.agent.model), accepted - built_in - set(cfg.agent.model)
-    # the CPU preset's options apply to every agent (the baselines learn r_velocity)
-    preset = compose_cfg("experiment=quick", f"agent={agent}", *SMALL)
+    # the default's options apply to every agent (the baselines learn r_velocity)
+    preset = compose_cfg(f"agent={agent}", *SMALL)
     schema.validate(preset)
     model = build_agent(preset)
     assert model.actor.__class__.__name__ == "BoundedNormalActor"

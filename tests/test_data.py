@@ -6,8 +6,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from physdreamer.agent.losses import check_finite
 from physdreamer.runs.replay import (
-    check_finite,
     make_replay,
     recent_replay,
     reopen_replay,
@@ -21,7 +21,7 @@ SLICE, BATCH = 50, 16
 def episode_steps(
     episode: int, length: int, *, first_step: int = 0, ends: bool = True
 ) -> TensorDict:
-    """``length`` steps of episode ``episode`` with the real keys and shapes (DESIGN §5);
+    """``length`` steps of episode ``episode`` with the real keys and shapes (docs/design.md §5);
     ``episode``/``step`` are test-only markers. ``ends``: the last step ends the episode."""
     flag = torch.zeros(length, 1, dtype=torch.bool)
     last = flag.clone()

@@ -20,8 +20,8 @@ from omegaconf import OmegaConf
 
 from envs.lakes import evaluation_lake
 from physdreamer.config import condition, condition_name, validate
+from physdreamer.results.folders import read_metrics
 from physdreamer.runs.checkpoint import read_checkpoint
-from physdreamer.runs.metrics import read_metrics
 
 CONDITIONS = ("nominal", "damping_x2", "current", "damping_x2_current")  # the preset's
 #: smoke sizes, one thread, a 60-step evaluation, no Fig. 2 in the report

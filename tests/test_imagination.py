@@ -9,7 +9,7 @@ from conftest import AGENTS, ROBOTS, SLOTS, compose_cfg, make_agent
 
 from physdreamer.agent.imagination import imagine
 from physdreamer.agent.losses import lambda_return
-from physdreamer.runs.transfer import target_config
+from physdreamer.config import target_config
 
 
 def starts(agent, batch):

@@ -17,7 +17,7 @@ from envs.shore_following import velocity_reward as simulator_velocity_reward
 from physdreamer.agent.heads import SymlogHead, TwoHotHead, make_head, symexp, symlog
 from physdreamer.agent.imagination import imagine
 from physdreamer.agent.learner import Learner
-from physdreamer.agent.losses import KLOptions, PercentileScale, ValueLoss, kl_loss
+from physdreamer.agent.losses import KLOptions, PercentileScale, kl_loss
 from physdreamer.agent.models import BoundedNormalActor, LaserEncoder, TanhNormalActor
 from physdreamer.agent.world_model import distance_reward, velocity_reward
 
@@ -213,28 +213,6 @@ def test_open_loop_env_is_the_prior_driven_by_the_observed_inputs(sim_batch):
     assert grad.abs().sum() > 0
 
 
-def test_mean_imagination_advances_the_environment_prior_by_its_mean(sim_batch):
-    torch.manual_seed(0)
-    agent = make_agent("physdreamer", "analytic", imagine_env="mean")
-    model = agent.world_model
-    start = model.observe(sim_batch(batch=2, length=6))[:, 1:].reshape(-1).detach()
-    actor = agent.losses()[1].actor
-    run = imagine(start, actor, model, 4, env_sample=False)
-    env = model.env_feature_dim
-    # the first step by hand, with the actions actually taken: no noise, the prior's mean
-    latent = model.latent_parts(start)
-    x_hat = model.dynamics.decode(start["dyn", "post_mean"], start["dyn", "belief"])
-    (state, belief, *_), _ = model.imagine_step(
-        latent, x_hat, run["action"][:, 0], torch.zeros(12, model.env_rssm.state_dim)
-    )
-    torch.testing.assert_close(run["feature"][:, 0, :env], torch.cat([state, belief], -1))
-    mean, _, _, _ = model.env_rssm.prior_step(latent[0], latent[1], x_hat)
-    torch.testing.assert_close(state, mean)
-    assert agent.losses()[1].env_sample is False and agent.losses()[0].env_sample is False
-    with pytest.raises(ValueError, match="imagine_env"):
-        make_agent("physdreamer", "analytic", imagine_env="median")
-
-
 def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", **ROBUST)
@@ -245,71 +223,6 @@ def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     ):
         torch.testing.assert_close(slow, before + 0.02 * (fast - before))
     assert not any(p.requires_grad for p in agent.slow_value.parameters())
-
-
-def test_replay_value_loss_regresses_the_discounted_real_rewards_within_an_episode():
-    torch.manual_seed(0)
-    value, bootstrap = make_head("mse", 5, 1, 8), make_head("mse", 5, 1, 8)
-    loss = ValueLoss(value, replay_scale=0.5, gamma=0.9, lmbda=1.0, bootstrap=bootstrap)
-    feature, reward = torch.randn(2, 7, 5), torch.randn(2, 7, 1)
-    keep = torch.ones(2, 7, dtype=torch.bool)
-    keep[:, 0] = False
-    keep[1, 3] = False  # an episode starts at k = 3 in the second slice
-    replay = TensorDict(feature=feature, reward=reward, keep=keep, batch_size=[2, 7])
-    trajectory = TensorDict(
-        state_value=torch.zeros(3, 4, 1), lambda_target=torch.zeros(3, 4, 1),
-        discount=torch.ones(3, 4, 1), batch_size=[3, 4],
-    )
-    got = loss(trajectory, replay)["loss_value_replay"]
-    with torch.no_grad():
-        boot_last = bootstrap(feature[:, 6])
-        errors = []
-        for b in range(2):
-            for k in range(1 if b == 0 else 4, 6):  # k = 1..T-1, not across the reset at 3
-                ret = sum(0.9 ** (j - k) * reward[b, j] for j in range(k, 6))
-                ret = ret + 0.9 ** (6 - k) * boot_last[b]
-                errors.append(0.5 * (value(feature[b, k]) - ret).square().sum())
-    torch.testing.assert_close(got, 0.5 * torch.stack(errors).mean())
-    with pytest.raises(ValueError, match="replay latents"):
-        loss(trajectory)
-
-
-def test_replay_value_loss_fits_the_returns_of_a_fixed_replay():
-    torch.manual_seed(0)
-    value = make_head("mse", 5, 2, 32)
-    loss = ValueLoss(value, replay_scale=1.0, gamma=0.9, lmbda=0.95)
-    feature = torch.randn(4, 11, 5)
-    replay = TensorDict(
-        feature=feature, reward=feature[..., :1].sign(), keep=torch.ones(4, 11, dtype=torch.bool),
-        batch_size=[4, 11],
-    )
-    trajectory = TensorDict(
-        state_value=torch.zeros(1, 1, 1), lambda_target=torch.zeros(1, 1, 1),
-        discount=torch.zeros(1, 1, 1), batch_size=[1, 1],
-    )
-    optimizer = torch.optim.Adam(value.parameters(), lr=3e-3)
-    history = []
-    for _ in range(300):
-        replay_loss = loss(trajectory, replay)["loss_value_replay"]
-        optimizer.zero_grad()
-        replay_loss.backward()
-        optimizer.step()
-        history.append(replay_loss.item())
-    assert history[-1] < 0.1 * history[0]
-
-
-def test_the_learner_steps_the_value_on_the_replay_loss_online_but_not_in_transfer(sim_batch):
-    batch, values = sim_batch(batch=2, length=10), {}
-    for scale in (0.0, 0.3):
-        torch.manual_seed(0)
-        agent = make_agent("physdreamer", "analytic", **ROBUST, replay_value_scale=scale)
-        metrics = Learner(agent).update(batch)
-        assert ("loss_value_replay" in metrics) == (scale > 0)
-        values[scale] = torch.cat([p.flatten() for p in agent.value.parameters()])
-    assert not torch.allclose(values[0.0], values[0.3])
-    fresh = Learner(make_agent("physdreamer", "analytic", **ROBUST)).update(batch)
-    assert fresh["value_spread"] == 0.0  # the zero-initialised two-hot value: one value for all
-    assert "loss_value_replay" not in Learner(agent, train_env_model=False).update(batch)
 
 
 def test_range_target_sees_distance_where_the_inverse_does_not(sim_batch):
@@ -346,20 +259,6 @@ def test_both_laser_inputs_add_a_range_channel_to_the_paper_encoder():
     torch.testing.assert_close(seen[0][:, 0], laser[:, 0 : 2 * seen[0].shape[-1] : 2] / 20.0)
     with pytest.raises(ValueError, match="laser_input"):
         LaserEncoder(64, 4, inputs="range")
-
-
-def test_the_nearest_return_ends_the_embedding():
-    angles = torch.linspace(-2.0, 2.0, 64)
-    encoder, plain = LaserEncoder(64, 4, angles=angles), LaserEncoder(64, 4)
-    assert encoder.out_dim == plain.out_dim + 3
-    laser = torch.full((2, 64), 20.0)
-    laser[0, 5], laser[1, 40] = 7.0, 3.0
-    nearest = encoder(laser)[:, -3:]
-    expected = torch.tensor([[0.35, angles[5].cos(), angles[5].sin()],
-                             [0.15, angles[40].cos(), angles[40].sin()]])
-    torch.testing.assert_close(nearest, expected)
-    agent = make_agent("physdreamer", "analytic", laser_nearest=True)
-    assert agent.world_model.encoder.nearest
 
 
 @pytest.mark.parametrize("velocity", ["learned", "analytic"])

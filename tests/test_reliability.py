@@ -22,6 +22,7 @@ from torch import nn
 
 from envs.shore_following import ShoreFollowingEnv
 from physdreamer import config as schema
+from physdreamer.results.folders import FIELDS, read_metrics
 from physdreamer.results.plots import learning_curves
 from physdreamer.runs.checkpoint import (
     load_checkpoint,
@@ -29,7 +30,7 @@ from physdreamer.runs.checkpoint import (
     read_checkpoint,
     save_checkpoint,
 )
-from physdreamer.runs.metrics import FIELDS, MetricsLogger, read_metrics
+from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import make_replay, reopen_replay, save_replay
 from physdreamer.runs.runtime import GracefulStop
 from physdreamer.runs.train import train

@@ -17,18 +17,11 @@ from conftest import compose_cfg, launch, ok
 from omegaconf import OmegaConf
 
 from physdreamer.config import ReportConf, validate
+from physdreamer.results.folders import METRICS, Evaluation, ReportError, load_run, read_metrics
 from physdreamer.results.plots import learning_curves, metric_family
-from physdreamer.results.report import (
-    METRICS,
-    Evaluation,
-    ReportError,
-    assign_groups,
-    load_run,
-    splitting_keys,
-    write_report,
-)
+from physdreamer.results.report import write_report
+from physdreamer.results.tables import assign_groups, splitting_keys
 from physdreamer.runs.evaluate import summarize
-from physdreamer.runs.metrics import read_metrics
 from physdreamer.runs.modes import MODES, evaluate_run
 
 #: one episode of training, a 60-step evaluation, one thread
@@ -66,6 +59,7 @@ def folder(tmp_path_factory) -> Path:
     ok(launch(
         "-m",
         *FAST,
+        "dynamics=learned",
         "seed=0,1",
         "agent.model.horizon=5,4",
         f"hydra.sweep.dir={root}/runs",
@@ -283,8 +277,8 @@ def group_names(tmp_path: Path, runs: dict[str, tuple[str, ...]], evaluated: dic
 
 def test_groups_of_agents_slots_and_training_perturbations(tmp_path: Path):
     runs = {
-        "pd": ("agent=physdreamer",),
-        "pd_damped": ("agent=physdreamer", "perturbation=damping_x2", "seed=1"),
+        "pd": ("agent=physdreamer", "dynamics=learned"),
+        "pd_damped": ("agent=physdreamer", "dynamics=learned", "perturbation=damping_x2", "seed=1"),
         "pd_analytic": ("agent=physdreamer", "dynamics=analytic"),
         "dreamer": ("agent=dreamer", "seed=2"),
     }
@@ -302,7 +296,7 @@ def test_groups_of_agents_slots_and_training_perturbations(tmp_path: Path):
         "dreamer",
     }
     # once a nominal run is evaluated under damping_x2 too, the training perturbation splits
-    two = {"pd": ("agent=physdreamer",), "pd_damped": runs["pd_damped"]}
+    two = {"pd": runs["pd"], "pd_damped": runs["pd_damped"]}
     crossed = {"pd": ["nominal", "damping_x2"], "pd_damped": ["damping_x2"]}
     assert group_names(tmp_path / "b", two, crossed) == {
         "physdreamer[train_perturbation=nominal]",

@@ -1,11 +1,11 @@
 # @package _global_
-# Paper Fig. 5, transfer Heron -> Husky, as one resumable command (physdreamer/comparison.py):
+# Paper Fig. 5, transfer Heron -> Husky, as one resumable command (physdreamer/runs/comparison.py):
 # per seed, a Heron PhysDreamer run (source/), a Husky run trained online (online/), the
 # offline transfer of the Heron's environment model and replay with the Husky's analytic
 # dynamics (transfer_analytic/) and with its pretrained frozen dynamics (dynamics/,
 # transfer_frozen/), both with as many updates as the online run made, and the Heron agent
-# applied unchanged to the Husky (direct/). The default preset's agent and training
-# (experiment/demonstrations: the CPU sizes, the robot's scripted demonstrations in the prefill).
+# applied unchanged to the Husky (direct/), with the default's agent and training
+# (conf/config.yaml, conf/agent/physdreamer.yaml).
 #   python launch.py experiment=fig5_transfer [hydra/launcher=workstation|slurm]
 # Rerunning the same command continues: finished steps are skipped, a killed training continues
 # from its checkpoint. Once every seed is done the report of the folder is written (results.md,
@@ -13,15 +13,10 @@
 # Reuse runs with transfer.source_run=... / transfer.online_run=... (one seed, then);
 # transfer_comparison.frozen_dynamics=<dynamics.pt> or null; transfer_comparison.direct=false.
 defaults:
-  - demonstrations
   - override /robot: husky           # the target robot; transfer.source_robot is the source
   - override /transfer: heron_to_husky
   - override /dynamics: analytic     # the target's slot of the first offline transfer
   - _self_
-agent:
-  model:  # the session 7-19 default's, with which the README's Fig. 5 runs were trained
-    start_temperature: null
-    decode_stride: 1
 mode: transfer_comparison
 resume_fresh: true
 transfer:

@@ -15,7 +15,6 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.envs import Transform
 
-from envs.lidar import beam_angles
 from envs.shore_following import LASER_MAX_RANGE
 from physdreamer.agent.dynamics.base import DynamicsModel
 from physdreamer.agent.heads import make_head
@@ -32,20 +31,20 @@ from physdreamer.agent.rssm import RSSM, filter_sequence, roll_prior
 from physdreamer.agent.world_model import WorldModel, reset_mask, reward_input_dim
 
 PROPRIO_DIM = 3
-#: how imagination advances the environment prior: a sample (Dreamer) or its mean
-IMAGINE_ENV = ("sample", "mean")
 
 
 class _Agent(nn.Module):
     """World model + actor + value, with their losses and the acting policy.
 
-    Every size and option is a keyword with the paper's / Dreamer v1's value as default; the
-    robust alternatives (``heads.py``, :class:`~physdreamer.agent.models.BoundedNormalActor`,
+    Every size and option is a keyword (``conf/agent/physdreamer.yaml`` lists them all, with the
+    values the default trains; the defaults here are the paper's / Dreamer v1's, as
+    ``experiment=paper`` sets them). The robust alternatives (``heads.py``,
+    :class:`~physdreamer.agent.models.BoundedNormalActor`,
     :class:`~physdreamer.agent.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
     ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
-    the value that supplies the lambda-return targets (0: none, v1). ``replay_value_scale``:
-    weight of the replay value loss on real rewards (:class:`~physdreamer.agent.losses.ValueLoss`;
-    0: none, v1; DreamerV3: 0.3).
+    the value that supplies the lambda-return targets (0: none, v1). The constructor builds, in
+    this order, the world model (:func:`_world_model`), the actor and the value; the remaining
+    keywords configure the losses (:meth:`losses`) and the acting policy (:meth:`policy`).
     """
 
     def __init__(
@@ -74,7 +73,6 @@ class _Agent(nn.Module):
         kl_free_mode: str = "batch_mean",
         kl_balance: float | None = None,
         laser_input: str = "inverse",
-        laser_nearest: bool = False,
         laser_target: str = "inverse",
         laser_std: float = 1.0,
         reward_input: str = "env",
@@ -89,11 +87,9 @@ class _Agent(nn.Module):
         lmbda: float = 0.95,
         imagine_subsample: int | None = None,
         start_temperature: float | None = None,
-        imagine_env: str = "sample",
         entropy_scale: float = 0.0,
         return_norm: bool = False,
         slow_value_rate: float = 0.0,
-        replay_value_scale: float = 0.0,
         x_hat_timing: str = "previous",
         explore_noise: float = 0.3,
         embed_proprio: bool = False,
@@ -104,66 +100,25 @@ class _Agent(nn.Module):
             reward_units=reward_units, value_units=value_units, actor_units=actor_units,
             horizon=horizon,
         )
-        if not (0 < gamma <= 1 and 0 <= lmbda <= 1):
-            raise ValueError(f"need 0 < gamma <= 1 and 0 <= lmbda <= 1, got {gamma}, {lmbda}")
-        nonnegative = (entropy_scale, explore_noise, replay_value_scale)
-        if not 0 <= slow_value_rate <= 1 or not all(v >= 0 for v in nonnegative):
-            raise ValueError(
-                f"need slow_value_rate in [0, 1] and entropy_scale, explore_noise, "
-                f"replay_value_scale >= 0; got {slow_value_rate}, {entropy_scale}, "
-                f"{explore_noise}, {replay_value_scale}"
-            )
-        if "twohot_linear" in (reward_head, value_head):
-            raise ValueError(
-                "twohot_linear covers [0, 30] (a distance in metres): a distance_head option, "
-                f"not a reward or value head (reward_head={reward_head}, value_head={value_head})"
-            )
-        encoder = LaserEncoder(
-            n_beams,
-            cnn_depth,
-            inputs=laser_input,
-            max_range=LASER_MAX_RANGE,
-            angles=torch.from_numpy(beam_angles(n_beams)) if laser_nearest else None,
-        )
-        if embed_dim is not None and embed_dim != encoder.out_dim:
-            raise ValueError(
-                f"embed_dim={embed_dim} but the encoder gives {encoder.out_dim} for {n_beams} "
-                f"beams at cnn_depth={cnn_depth} (leave embed_dim unset to derive it)"
-            )
-        env_input = "proprio" if dynamics is not None else "action"
-        env_rssm = RSSM(
-            encoder.out_dim + (PROPRIO_DIM if embed_proprio else 0),
-            PROPRIO_DIM if dynamics is not None else action_dim,
-            env_stoch,
-            env_deter,
-            env_hidden,
-        )
-        env_feature = env_rssm.feature_dim
-        dyn_feature = 0 if dynamics is None else dynamics.feature_dim
-        reward_in = reward_input_dim(reward_input, env_feature, dyn_feature, PROPRIO_DIM)
-        self.world_model = WorldModel(
-            encoder,
-            env_rssm,
-            LaserDecoder(env_feature, n_beams, cnn_depth),
-            make_head(reward_head, reward_in, reward_layers, reward_units),
-            dynamics,
-            action_dim=action_dim,
-            proprio_dim=PROPRIO_DIM,
-            env_input=env_input,
+        _check_rates(gamma, lmbda, slow_value_rate, entropy_scale, explore_noise)
+        _check_heads(reward_head, value_head, distance_overshoot)
+        # the world model: encoder, environment RSSM, decoder, reward (and distance) heads
+        self.world_model = _world_model(
+            dynamics, n_beams, action_dim,
+            sizes=dict(
+                env_stoch=env_stoch, env_deter=env_deter, env_hidden=env_hidden,
+                embed_dim=embed_dim, cnn_depth=cnn_depth, reward_layers=reward_layers,
+                reward_units=reward_units,
+            ),
+            reward_head=reward_head, distance_head=distance_head, laser_input=laser_input,
             embed_proprio=embed_proprio,
-            reward_input=reward_input,
-            x_hat_timing=x_hat_timing,
-            laser_target=laser_target,
-            laser_std=laser_std,
-            velocity_reward=velocity_reward,
-            target_speed=target_speed,
-            distance_reward=distance_reward,
-            distance_head=make_head(
-                distance_head or reward_head, env_feature, reward_layers, reward_units
-            )
-            if distance_reward == "head"
-            else None,
+            options=dict(
+                reward_input=reward_input, x_hat_timing=x_hat_timing, laser_target=laser_target,
+                laser_std=laser_std, velocity_reward=velocity_reward, target_speed=target_speed,
+                distance_reward=distance_reward,
+            ),
         )
+        # behaviour: the actor and the value (with its slow copy) on the world model's feature
         feature = self.world_model.feature_dim
         self.actor = make_actor(actor, feature, action_dim, actor_layers, actor_units, init_std)
         self.value = make_head(value_head, feature, value_layers, value_units)
@@ -171,18 +126,14 @@ class _Agent(nn.Module):
         if slow_value_rate > 0:
             self.slow_value = copy.deepcopy(self.value).requires_grad_(False)
         self.return_scale = PercentileScale() if return_norm else None
-        self.slow_value_rate, self.replay_value_scale = slow_value_rate, replay_value_scale
+        # the options of the losses and of acting
+        self.slow_value_rate = slow_value_rate
         self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
-        if distance_overshoot < 0:
-            raise ValueError(f"distance_overshoot must be >= 0, got {distance_overshoot}")
-        self.distance_overshoot, self.decode_stride = distance_overshoot, decode_stride
         self.dynamics_kl = KLOptions(free_nats_dyn, kl_free_mode, kl_balance)
+        self.distance_overshoot, self.decode_stride = distance_overshoot, decode_stride
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
-        if imagine_env not in IMAGINE_ENV:
-            raise ValueError(f"imagine_env must be one of {list(IMAGINE_ENV)}, got {imagine_env!r}")
-        self.env_sample = imagine_env == "sample"
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -190,15 +141,13 @@ class _Agent(nn.Module):
 
     def losses(self, train_env_model: bool = True) -> tuple[WorldModelLoss, ActorLoss, ValueLoss]:
         """``(world model, actor, value)`` losses over this agent's modules (new wrappers,
-        shared parameters). ``train_env_model=False``: transfer (see :class:`WorldModelLoss`);
-        its replay's rewards are another robot's, so the value has no replay loss there."""
+        shared parameters). ``train_env_model=False``: transfer (see :class:`WorldModelLoss`)."""
         return (
             WorldModelLoss(
                 self.world_model,
                 kl=self.env_kl,
                 train_env_model=train_env_model,
                 distance_overshoot=self.distance_overshoot,
-                env_sample=self.env_sample,
                 decode_stride=self.decode_stride,
             ),
             ActorLoss(
@@ -213,15 +162,8 @@ class _Agent(nn.Module):
                 entropy_scale=self.entropy_scale,
                 slow_value=self.slow_value,
                 return_scale=self.return_scale,
-                env_sample=self.env_sample,
             ),
-            ValueLoss(
-                self.value,
-                replay_scale=self.replay_value_scale if train_env_model else 0.0,
-                gamma=self.gamma,
-                lmbda=self.lmbda,
-                bootstrap=self.slow_value,
-            ),
+            ValueLoss(self.value),
         )
 
     def policy(self, explore: bool) -> TensorDictModuleBase:
@@ -323,11 +265,22 @@ class PhysDreamerAgent(_Agent):
 class DreamerAgent(_Agent):
     """The baselines: one RSSM over the laser, driven by the action (``dreamer``), with ``x``
     appended to the laser embedding when ``use_proprio`` (``dreamer_proprio``). ``options``:
-    the sizes and options of :class:`_Agent` (no dynamics: no ``free_nats_dyn`` use)."""
+    the sizes and options of :class:`_Agent` (with no dynamics slot, ``free_nats_dyn`` and
+    ``x_hat_timing`` have no effect)."""
 
     def __init__(
-        self, n_beams: int = 256, action_dim: int = 2, *, use_proprio: bool = False, **options
+        self,
+        n_beams: int = 256,
+        action_dim: int = 2,
+        *,
+        use_proprio: bool = False,
+        reward_input: str = "env",
+        **options,
     ) -> None:
+        if reward_input != "env":
+            raise ValueError(
+                f"the baselines' reward reads their one RSSM: reward_input=env, got {reward_input}"
+            )
         super().__init__(
             None, n_beams, action_dim, reward_input="env", embed_proprio=use_proprio, **options
         )
@@ -337,3 +290,81 @@ def _check_sizes(**sizes: int) -> None:
     bad = {k: v for k, v in sizes.items() if not (isinstance(v, int) and v >= 1)}
     if bad:
         raise ValueError(f"sizes must be positive integers, got {bad}")
+
+
+def _check_rates(
+    gamma: float, lmbda: float, slow_value_rate: float, entropy_scale: float, explore_noise: float
+) -> None:
+    if not (0 < gamma <= 1 and 0 <= lmbda <= 1):
+        raise ValueError(f"need 0 < gamma <= 1 and 0 <= lmbda <= 1, got {gamma}, {lmbda}")
+    if not 0 <= slow_value_rate <= 1 or not (entropy_scale >= 0 and explore_noise >= 0):
+        raise ValueError(
+            f"need slow_value_rate in [0, 1] and entropy_scale, explore_noise >= 0; got "
+            f"{slow_value_rate}, {entropy_scale}, {explore_noise}"
+        )
+
+
+def _check_heads(reward_head: str, value_head: str, distance_overshoot: int) -> None:
+    if "twohot_linear" in (reward_head, value_head):
+        raise ValueError(
+            "twohot_linear covers [0, 30] (a distance in metres): a distance_head option, "
+            f"not a reward or value head (reward_head={reward_head}, value_head={value_head})"
+        )
+    if distance_overshoot < 0:
+        raise ValueError(f"distance_overshoot must be >= 0, got {distance_overshoot}")
+
+
+def _world_model(
+    dynamics: DynamicsModel | None,
+    n_beams: int,
+    action_dim: int,
+    *,
+    sizes: dict[str, int | None],
+    reward_head: str,
+    distance_head: str | None,
+    laser_input: str,
+    embed_proprio: bool,
+    options: dict,
+) -> WorldModel:
+    """The world model of an agent: the laser encoder, the environment RSSM (driven by ``x``
+    with a dynamics slot, else by the action; ``embed_proprio``: ``x`` joins the embedding),
+    the decoder, the reward head and, with ``distance_reward="head"``, the distance head (as
+    ``reward_head`` when ``distance_head`` is None). ``sizes``: the ``env_*``, ``cnn_depth``,
+    ``embed_dim`` and ``reward_*`` keywords of :class:`_Agent`; ``options``: the
+    :class:`WorldModel` keywords. Modules are created in this order (it fixes their init)."""
+    depth = sizes["cnn_depth"]
+    encoder = LaserEncoder(n_beams, depth, inputs=laser_input, max_range=LASER_MAX_RANGE)
+    if sizes["embed_dim"] is not None and sizes["embed_dim"] != encoder.out_dim:
+        raise ValueError(
+            f"embed_dim={sizes['embed_dim']} but the encoder gives {encoder.out_dim} for "
+            f"{n_beams} beams at cnn_depth={depth} (leave embed_dim unset to derive it)"
+        )
+    env_rssm = RSSM(
+        encoder.out_dim + (PROPRIO_DIM if embed_proprio else 0),
+        PROPRIO_DIM if dynamics is not None else action_dim,
+        sizes["env_stoch"],
+        sizes["env_deter"],
+        sizes["env_hidden"],
+    )
+    env_feature = env_rssm.feature_dim
+    dyn_feature = 0 if dynamics is None else dynamics.feature_dim
+    layers, units = sizes["reward_layers"], sizes["reward_units"]
+    reward_in = reward_input_dim(options["reward_input"], env_feature, dyn_feature, PROPRIO_DIM)
+    decoder = LaserDecoder(env_feature, n_beams, depth)
+    reward = make_head(reward_head, reward_in, layers, units)
+    distance = None
+    if options["distance_reward"] == "head":
+        distance = make_head(distance_head or reward_head, env_feature, layers, units)
+    return WorldModel(
+        encoder,
+        env_rssm,
+        decoder,
+        reward,
+        dynamics,
+        action_dim=action_dim,
+        proprio_dim=PROPRIO_DIM,
+        env_input="proprio" if dynamics is not None else "action",
+        embed_proprio=embed_proprio,
+        distance_head=distance,
+        **options,
+    )

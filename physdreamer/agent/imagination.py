@@ -21,11 +21,10 @@ def imagine(
     actor: nn.Module,
     world_model: WorldModel,
     horizon: int,
-    env_sample: bool = True,
 ) -> TensorDict:
     """Imagine ``horizon`` steps from each latent of ``start [N]`` (``("env" | "dyn", "state" |
     "belief")``, and ``("dyn", "post_mean")``, whose decoding is the start's ``x_hat``).
-    ``env_sample``: the environment prior's state is a sample (Dreamer) or, False, its mean.
+    The environment prior's state is a sample at every step (Dreamer).
 
     The actor reads stop-gradient features and samples (reparameterised), so gradients reach it
     only through the transitions, as in Dreamer v1. Returns a TensorDict ``[N, horizon]``:
@@ -45,7 +44,7 @@ def imagine(
     num = start.batch_size[0]
     device = latent[0].device
     noise_shape = (horizon, num, world_model.env_rssm.state_dim)
-    env_noise = (torch.randn if env_sample else torch.zeros)(noise_shape, device=device)
+    env_noise = torch.randn(noise_shape, device=device)
     action_noise = torch.randn(horizon, num, actor.action_dim, device=device)
     feature = world_model.parts_feature(latent)
     features, actions, entropies, x_hats = [], [], [], []

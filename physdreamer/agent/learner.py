@@ -1,7 +1,7 @@
 """Optimisation: one full update of an agent (world model, the learned dynamics on its slower
 schedule, actor, value) and the stand-alone pretraining of a learned dynamics model.
 
-Each objective has its own Adam and grad-norm clip (DESIGN §4). The world-model pass happens
+Each objective has its own Adam and grad-norm clip (docs/design.md §4). The world-model pass happens
 first; imagination starts from its detached posteriors, and every step differentiates its loss
 w.r.t. its own parameters only (``torch.autograd.grad``), so no actor gradient lands in the
 world model or the value, and no value gradient in the actor (``ActorLoss`` also holds the world
@@ -130,7 +130,7 @@ class Learner:
             metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
         actor_metrics, trajectory = self.update_actor(latents)
         metrics.update(actor_metrics)
-        metrics.update(self.update_value(trajectory, self.replay_returns(latents)))
+        metrics.update(self.update_value(trajectory))
         return _to_floats(metrics)
 
     def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
@@ -166,24 +166,9 @@ class Learner:
         grad_norm = self._step("actor", losses["loss_actor"], retain_graph=True)
         return dict(losses.items()) | {"grad_norm_actor": grad_norm}, trajectory
 
-    def replay_returns(self, latents: TensorDict) -> TensorDict | None:
-        """What the replay value loss reads (``ValueLoss.forward``'s ``replay [B, T + 1]``)
-        from the world-model pass's latents; None when the agent has no such loss."""
-        if not self.value_loss.replay_scale > 0:
-            return None
-        return TensorDict(
-            feature=self.agent.world_model.feature(latents),
-            reward=latents["reward"],
-            keep=latents["keep"],
-            batch_size=latents.batch_size,
-        )
-
-    def update_value(
-        self, trajectory: TensorDict, replay: TensorDict | None = None
-    ) -> dict[str, torch.Tensor]:
-        """Value step on the imagined ``trajectory`` (and on the ``replay`` returns, see
-        :meth:`replay_returns`)."""
-        losses = self.value_loss(trajectory, replay)
+    def update_value(self, trajectory: TensorDict) -> dict[str, torch.Tensor]:
+        """Value step on the imagined ``trajectory``; then the slow value's EMA."""
+        losses = self.value_loss(trajectory)
         grad_norm = self._step("value", _sum_losses(losses))
         slow = self.agent.slow_value
         if slow is not None:

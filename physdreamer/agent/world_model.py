@@ -1,7 +1,7 @@
 """The world model: environment RSSM (+ laser encoder / decoder), the dynamics slot and the
 reward head; and, with no dynamics slot, the single-RSSM Dreamer baselines.
 
-Timing (DESIGN §4). A replay slice is a TensorDict ``[B, T]`` in TorchRL's convention: root
+Timing (docs/design.md §4). A replay slice is a TensorDict ``[B, T]`` in TorchRL's convention: root
 ``laser``/``proprio`` are ``o_t``/``x_t``, ``action`` is ``a_t`` (taken after observing them),
 ``("next", "reward")`` is ``r_{t+1}``, ``is_init`` marks ``t`` as an episode's first step. The
 filter runs over the ``K = T + 1`` observations of the slice, ``k = 0..T``:
@@ -198,7 +198,7 @@ class WorldModel(nn.Module):
     def reward_raw(self, feature: torch.Tensor, proprio: torch.Tensor | None) -> torch.Tensor:
         """The reward head's raw output (see ``heads.py``) from ``feature [*B, F]`` and, for
         ``reward_input="env_and_x"``, ``proprio [*B, X]``. In the world-model loss the dynamics
-        features come from a no-grad filter, which is the ``sg(S_dyn)`` of DESIGN §4."""
+        features come from a no-grad filter, which is the ``sg(S_dyn)`` of docs/design.md §4."""
         if self.reward_input == "env_and_dyn":
             return self.reward_head(feature)
         env_feature = feature[..., : self.env_feature_dim]

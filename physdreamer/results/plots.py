@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from envs.lakes import sharpest_turn_index  # noqa: E402
-from physdreamer.runs.metrics import read_metrics  # noqa: E402
+from physdreamer.results.folders import read_metrics  # noqa: E402
 
 PROPRIO_NAMES = ("forward u [m/s]", "lateral v [m/s]", "angular r [rad/s]")
 

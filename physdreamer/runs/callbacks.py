@@ -18,12 +18,13 @@ class ReportWhenDone(Callback):
     apply (``report.prediction=false`` ...), but ``report.dir`` is the sweep folder."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from physdreamer.results.report import ReportError, write_report
+        from physdreamer.results.report import ReportError
+        from physdreamer.runs.modes import full_report
 
         options = OmegaConf.merge(
             OmegaConf.structured(ReportConf), config.report, {"dir": str(config.hydra.sweep.dir)}
         )
         try:
-            write_report(options)
+            full_report(options)
         except ReportError as error:
             print(f"[report] {error}")

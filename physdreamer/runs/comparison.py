@@ -1,5 +1,5 @@
-"""``mode=transfer_comparison`` (paper Fig. 5, DESIGN §6): the whole transfer experiment of one
-seed as steps, each in a run folder of its own under this job's folder, each skipped when it is
+"""``mode=transfer_comparison`` (paper Fig. 5, docs/design.md §6): the whole transfer experiment of
+one seed as steps, each in a run folder of its own under this job's folder, each skipped when it is
 done, so rerunning the command continues it::
 
     source/            a PhysDreamer run on the source robot (transfer.source_robot), online
@@ -27,13 +27,13 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from physdreamer.config import (
+    SETTINGS_SUFFIX,
     TransferConf,
     group_option,
     run_folder_config,
     save_config,
     with_groups,
 )
-from physdreamer.results.report import SETTINGS_SUFFIX
 from physdreamer.runs.build import trained_agent
 from physdreamer.runs.checkpoint import read_checkpoint
 from physdreamer.runs.conditions import (
@@ -42,8 +42,10 @@ from physdreamer.runs.conditions import (
     evaluation_settings,
     run_agent,
 )
+from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.pretrain import pretrain_once
-from physdreamer.runs.train import Run, run_evaluation, train, training_finished
+from physdreamer.runs.run import Run
+from physdreamer.runs.train import train, training_finished
 from physdreamer.runs.transfer import transfer
 
 NO_TRANSFER = OmegaConf.structured(TransferConf(name="none", source_run=None))

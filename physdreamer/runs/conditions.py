@@ -13,12 +13,18 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from physdreamer.config import condition, condition_name, run_folder_config, with_groups
+from physdreamer.config import (
+    SETTINGS_SUFFIX,
+    condition,
+    condition_name,
+    run_folder_config,
+    target_config,
+    with_groups,
+)
 from physdreamer.results.plots import reward_boxplot, trajectories
-from physdreamer.results.report import SETTINGS_SUFFIX
 from physdreamer.runs.build import trained_agent
-from physdreamer.runs.train import Run, run_evaluation
-from physdreamer.runs.transfer import target_config
+from physdreamer.runs.evaluate import run_evaluation
+from physdreamer.runs.run import Run
 
 
 def run_agent(folder: Path) -> tuple[DictConfig, nn.Module]:

@@ -1,5 +1,5 @@
-"""Evaluation protocol (DESIGN §7): N episodes on the evaluation lake, actor mode, spawned on
-the follow line without lateral offset; statistics over every step after a warm-up."""
+"""Evaluation protocol (docs/design.md §7): N episodes on the evaluation lake, actor mode, spawned
+on the follow line without lateral offset; statistics over every step after a warm-up."""
 
 from __future__ import annotations
 
@@ -7,11 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import DictConfig
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-COMPONENTS = ("reward_distance", "reward_velocity", "reward")
+from physdreamer.results.folders import COMPONENTS
+from physdreamer.runs.environment import make_env
+from physdreamer.runs.run import Run
+from physdreamer.runs.runtime import torch_threads
 
 
 def rollout_episodes(
@@ -76,3 +80,34 @@ def evaluate(
             np.savez_compressed(file, **arrays)
         partial.replace(save_to)  # a killed evaluation leaves no truncated .npz
     return summarize(arrays, min(warmup, max_steps - 1))
+
+
+def evaluation_env(cfg: DictConfig, agent, seed: int, **overrides):
+    """The evaluation condition: eval lake, no spawn offset, this run's perturbation;
+    ``overrides``: further env kwargs (e.g. ``spawn_before_turn``)."""
+    return make_env(
+        cfg.robot,
+        cfg.perturbation,
+        lake=cfg.eval.lake,
+        seed=seed,
+        transforms=(agent.primer(),),
+        **({"spawn_lateral": 0.0} | overrides),
+    )
+
+
+def run_evaluation(
+    cfg: DictConfig, agent, run: Run, tag: str, seed: int, **overrides
+) -> dict[str, float]:
+    """``cfg.eval``'s protocol on :func:`evaluation_env`, saved as ``eval/<tag>.npz``."""
+    env = evaluation_env(cfg, agent, seed, **overrides)
+    with torch_threads(1):
+        stats = evaluate(
+            env,
+            agent.policy(explore=False),
+            episodes=cfg.eval.episodes,
+            max_steps=cfg.eval.max_steps,
+            warmup=cfg.eval.warmup,
+            save_to=run.evals / f"{tag}.npz",
+        )
+    env.close()
+    return {f"eval/{k}": v for k, v in stats.items()}

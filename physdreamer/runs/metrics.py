@@ -11,7 +11,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-FIELDS = ("step", "updates", "name", "value")
+from physdreamer.results.folders import FIELDS
 
 
 class MetricsLogger:
@@ -63,22 +63,6 @@ class MetricsLogger:
 
 def _is_header(line: str) -> bool:
     return line.rstrip("\r\n") == ",".join(FIELDS)
-
-
-def read_metrics(path: str | Path) -> list[dict]:
-    """Rows of a ``metrics.csv`` as dicts with numeric step, updates and value (an empty file,
-    or one without its header, reads too)."""
-    with open(path, newline="") as f:
-        return [
-            {
-                "step": int(r[0]),
-                "updates": int(r[1]),
-                "name": r[2],
-                "value": float(r[3]),
-            }
-            for r in csv.reader(f)
-            if r and tuple(r) != FIELDS
-        ]
 
 
 def _wandb_logger(run_dir: Path, cfg: DictConfig):

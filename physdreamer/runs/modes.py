@@ -9,8 +9,10 @@ from omegaconf import DictConfig
 from physdreamer.results.report import ReportError, write_report
 from physdreamer.runs.comparison import transfer_comparison
 from physdreamer.runs.conditions import evaluate_condition, evaluate_conditions, run_agent
+from physdreamer.runs.prediction import predict_runs
 from physdreamer.runs.pretrain import pretrain, with_pretrained_dynamics
-from physdreamer.runs.train import Run, train, training_finished
+from physdreamer.runs.run import Run
+from physdreamer.runs.train import train, training_finished
 from physdreamer.runs.transfer import transfer
 
 
@@ -40,12 +42,22 @@ def train_and_evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]
     return last
 
 
+def full_report(report: DictConfig) -> Path:
+    """The report of ``report.dir``: with ``report.prediction`` the runs' Fig. 2 prediction
+    errors first (:func:`physdreamer.runs.prediction.predict_runs` simulates, and writes them
+    into each run folder), then the tables and figures that read the run folders
+    (:func:`physdreamer.results.report.write_report`)."""
+    if report.get("prediction", True):
+        predict_runs(report)
+    return write_report(report)
+
+
 def report(cfg: DictConfig, run_dir: str | Path) -> Path:
     """``mode=report report.dir=<folder>``: results.csv, results.md and the figures of every run
-    folder under it (:func:`physdreamer.results.report.write_report`); a folder without run folders
-    exits with ``report error: ...``."""
+    folder under it (:func:`full_report`); a folder without run folders exits with
+    ``report error: ...``."""
     try:
-        return write_report(cfg.report)
+        return full_report(cfg.report)
     except ReportError as error:
         raise SystemExit(f"report error: {error}") from None
 

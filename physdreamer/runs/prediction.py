@@ -3,15 +3,18 @@
 Fresh test sequences are collected with a controller (``pretrain.policy``'s choices) on random
 lakes of a seed no training run starts from; the slot filters ``observed`` steps, then predicts
 the rest from the actions alone (:func:`physdreamer.agent.predict_open_loop`), against constant
-velocity (the last observed ``x`` held). Used by ``mode=report`` and
-``tests/bench/dynamics_prediction.py``.
+velocity (the last observed ``x`` held). :func:`predict_runs` writes each run's errors into its
+folder before ``mode=report`` reads them (Fig. 2); ``tests/bench/dynamics_prediction.py`` uses
+the same measures.
 """
 
 from __future__ import annotations
 
 import math
+import tempfile
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
@@ -19,6 +22,8 @@ from tensordict import TensorDictBase
 from physdreamer.agent.agents import open_loop_errors, predict_open_loop
 from physdreamer.agent.dynamics.base import DynamicsModel
 from physdreamer.config import EPISODE_STEPS
+from physdreamer.results.folders import prediction_file
+from physdreamer.results.report import evaluated_runs
 from physdreamer.runs.build import trained_agent
 from physdreamer.runs.pretrain import collect
 from physdreamer.runs.replay import sample_slices
@@ -98,3 +103,50 @@ def trained_dynamics(run_cfg: DictConfig, checkpoint: str | Path) -> DynamicsMod
     if not run_cfg.agent.uses_dynamics:
         raise ValueError(f"agent={run_cfg.agent.name} has no dynamics slot")
     return trained_agent(run_cfg, checkpoint).dynamics.eval()
+
+
+def predict_runs(report: DictConfig) -> int:
+    """Fig. 2's measure for the report of ``report.dir``: each evaluated training run with a
+    dynamics slot and a checkpoint, its open-loop errors (5 observed, 45 predicted) on
+    ``report.prediction_sequences`` fresh sequences of ``report.prediction_policy`` per robot
+    and training perturbation (the same sequences for every run that shares them), written
+    into the run folder (:func:`~physdreamer.results.folders.prediction_file`: ``model_error``,
+    ``constant_error``, ``ratio`` ``[3]`` for u, v, r and the per-step ``model_curve``,
+    ``constant_curve`` ``[45, 3]``). Returns how many runs it wrote."""
+    policy = str(report.get("prediction_policy", "noisy"))
+    sequences = int(report.get("prediction_sequences", 16))
+    chosen = [
+        run
+        for run, _ in evaluated_runs(report, say=False)
+        if run.cfg.agent.uses_dynamics
+        and run.mode == "train"
+        and (run.path / "checkpoint.pt").is_file()
+    ]
+    batches: dict[str, TensorDictBase] = {}
+    written = 0
+    with tempfile.TemporaryDirectory(prefix="physdreamer_report_") as scratch:
+        for run in chosen:
+            path = run.path / prediction_file(policy)
+            path.unlink(missing_ok=True)  # never a stale one from an earlier checkpoint
+            key = OmegaConf.to_yaml({"robot": run.cfg.robot, "perturbation": run.cfg.perturbation})
+            if key not in batches:
+                folder = Path(scratch) / f"test_{len(batches)}"
+                batches[key] = fresh_sequences(run.cfg, policy, folder, sequences=sequences)
+            try:
+                dynamics = trained_dynamics(run.cfg, run.path / "checkpoint.pt")
+            except (OSError, ValueError, KeyError) as error:
+                print(f"[report] Fig. 2 skips {run.path}: {error}")
+                continue
+            errors = prediction_errors(dynamics, batches[key])
+            model, constant = error_curves(dynamics, batches[key])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(
+                path,
+                model_error=np.array([errors[f"model_{c}"] for c in "uvr"]),
+                constant_error=np.array([errors[f"constant_{c}"] for c in "uvr"]),
+                ratio=np.array([errors[f"ratio_{c}"] for c in "uvr"]),
+                model_curve=model.numpy(),
+                constant_curve=constant.numpy(),
+            )
+            written += 1
+    return written

@@ -79,13 +79,14 @@ def weight_average(model: nn.Module, decay: float) -> AveragedModel | None:
 
 
 def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
-    """Collect, fit the learned dynamics, save ``run_dir/dynamics.pt`` and a Fig. 2 plot."""
-    if cfg.dynamics.name != "learned":
-        raise ValueError(
-            "mode=pretrain_dynamics trains a learned dynamics model, "
-            f"not dynamics={cfg.dynamics.name}"
-        )
+    """Collect, fit the learned dynamics, save ``run_dir/dynamics.pt`` and a Fig. 2 plot. With
+    another slot selected (the default's analytic one) it fits the learned model a frozen slot
+    pretrains (:func:`~physdreamer.config.pretrained_dynamics`), recorded as the folder's
+    config."""
     run_dir, started = Path(run_dir), time.monotonic()
+    if cfg.dynamics.name != "learned":
+        cfg = with_groups(cfg, dynamics=pretrained_dynamics(cfg))
+        save_config(cfg, run_dir)
     seed_everything(cfg.seed)
     p = cfg.pretrain
     replay = collect(cfg, run_dir / "replay", p.env_steps, p.batch_size, p.seq_len)

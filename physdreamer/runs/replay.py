@@ -7,8 +7,8 @@ Layout of a replay folder (all written by TorchRL's own ``dumps``)::
     folder/buffer_metadata.json, folder/prefetch.pkl   (the slice sampler itself is stateless)
 
 Data are extended as the ``torchrl.collectors.Collector`` yields them: a 1-D, time-ordered
-TensorDict with the keys of DESIGN §5 (root ``laser [256]``, ``proprio [3]``, ``action [2]``,
-``is_init``, ``done``, ``terminated``, ``truncated``; ``("next", ...)`` with the next
+TensorDict with the keys of docs/design.md §5 (root ``laser [256]``, ``proprio [3]``, ``action
+[2]``, ``is_init``, ``done``, ``terminated``, ``truncated``; ``("next", ...)`` with the next
 observations, ``reward``, ``reward_distance``, ``reward_velocity`` and the done flags). Extend
 with ``rb.extend(batch)``; no reshaping is needed.
 
@@ -260,30 +260,3 @@ def sample_slices(rb: TensorDictReplayBuffer) -> TensorDictBase:
     """One batch from a replay made by :func:`make_replay` (or :func:`recent_replay`), as
     ``[batch_size, slice_len]``."""
     return rb.sample().reshape(-1, rb.sampler.slice_len)
-
-
-def check_finite(td: TensorDictBase, keys: list | None = None) -> None:
-    """Raise ``ValueError`` naming the first floating-point entry of ``td`` (or of ``keys``)
-    with NaN or ±inf.
-
-    One host sync when everything is finite (the usual case).
-    """
-    items = ((k, td.get(k)) for k in keys) if keys is not None else td.items(True, True)
-    keys, values = [], []
-    for key, value in items:
-        if isinstance(value, torch.Tensor) and value.is_floating_point():
-            keys.append(key)
-            values.append(value)
-    if not values:
-        return
-    finite = torch.stack([torch.isfinite(v).all() for v in values])
-    if bool(finite.all()):
-        return
-    first = int((~finite).nonzero()[0])
-    bad = values[first]
-    n_nan = int(torch.isnan(bad).sum())
-    n_inf = int(torch.isinf(bad).sum())
-    raise ValueError(
-        f"non-finite values in {keys[first]!r} (shape {tuple(bad.shape)}): "
-        f"{n_nan} NaN, {n_inf} inf"
-    )

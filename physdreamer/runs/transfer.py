@@ -1,5 +1,5 @@
-"""``mode=transfer`` (paper §3 "Environment Transfer", DESIGN §6): robot B's environment model
-and replay, robot A's dynamics in imagination; reward (if it reads S_dyn), actor and value are
+"""``mode=transfer`` (paper §3 "Environment Transfer", docs/design.md §6): robot B's environment
+model and replay, robot A's dynamics in imagination; reward (if it reads S_dyn), actor and value are
 trained offline, the simulator is never touched; then robot A is evaluated in the simulator."""
 
 from __future__ import annotations
@@ -7,17 +7,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch import nn
 
-from physdreamer.config import run_folder_config, with_groups
+from physdreamer.config import run_folder_config, target_config
 from physdreamer.results.plots import learning_curves, reward_boxplot, trajectories
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import reopen_replay, sample_slices
+from physdreamer.runs.run import Run
 from physdreamer.runs.runtime import GracefulStop, progress, seed_everything
-from physdreamer.runs.train import Run, run_evaluation
 
 ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
@@ -57,23 +58,6 @@ def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
     agent = build_agent(source_cfg)
     load_checkpoint(source.checkpoint, modules={"agent": agent}, restore_rng=False)
     return source_cfg, agent, source
-
-
-def target_config(cfg: DictConfig, source_cfg: DictConfig) -> DictConfig:
-    """Robot A's agent in a transfer run of config ``cfg``: robot B's architecture (the same
-    environment-model sizes, ``source_cfg``'s), A's robot, dynamics slot and conditions, and the
-    transfer's own imagination starts (``agent.model.start_temperature``: which of B's replay
-    states A's actor trains from is the transfer's choice, not B's)."""
-    target = with_groups(
-        source_cfg,
-        robot=cfg.robot,
-        dynamics=cfg.dynamics,
-        perturbation=cfg.perturbation,
-        eval=cfg.eval,
-    )
-    temperature = cfg.agent.model.get("start_temperature")
-    OmegaConf.update(target, "agent.model.start_temperature", temperature, force_add=True)
-    return target
 
 
 def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:

@@ -11,7 +11,7 @@ its legacy helper (``torchrl.trainers.helpers.models.make_dreamer``) build it:
   (tanh-normal) policy; ``DreamerValueLoss`` on the imagined trajectories;
 - Adam 6e-4 / 8e-5 / 8e-5, grad-norm clip 100 each.
 
-Two deliberate departures, both from DESIGN §4: the world-model loss is our own (TorchRL's
+Two deliberate departures, both from docs/design.md §4: the world-model loss is our own (TorchRL's
 ``DreamerModelLoss`` sums a vector observation's reconstruction over batch and time), and the
 reward and value heads are deterministic (the example's Normal heads add N(0, 1) noise to every
 imagined reward and bootstrap under ``DreamerActorLoss``'s random exploration). Neither changes

@@ -27,7 +27,9 @@ sys.path.insert(0, str(ROOT))
 from hydra import compose, initialize_config_dir  # noqa: E402
 
 import envs  # noqa: E402, F401  (registers the Gymnasium ids)
-import physdreamer.config  # noqa: E402, F401  (registers the schema)
+import physdreamer.config  # noqa: E402
+
+physdreamer.config.register()
 from physdreamer.runs.environment import env_kwargs  # noqa: E402
 from physdreamer.runs.pretrain import collect  # noqa: E402
 

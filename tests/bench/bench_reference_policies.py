@@ -1,5 +1,5 @@
-"""Reference lines (prints, does not assert): the evaluation protocol of DESIGN §7 (evaluation
-lake, no spawn offset, statistics after a 50-step warm-up) for the random policy and the
+"""Reference lines (prints, does not assert): the evaluation protocol of docs/design.md §7
+(evaluation lake, no spawn offset, statistics after a 50-step warm-up) for the random policy and the
 simulator's scripted controller, on both robots and every perturbation.
 
     python tests/bench/bench_reference_policies.py [--episodes 3] [--perturbations nominal,...]
@@ -14,9 +14,11 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import RandomPolicy
 
-import physdreamer.config  # noqa: F401  (registers the schema)
+import physdreamer.config
 from physdreamer.runs.environment import make_env, scripted_policy
 from physdreamer.runs.evaluate import evaluate
+
+physdreamer.config.register()
 
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
 

@@ -1,8 +1,8 @@
 """Benchmark (prints, does not assert): median wall time of one full update (world model
 [+ scheduled dynamics] + actor + value: forward, backward, clip, step) at batch 16 x 50, paper
-sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, the CPU presets
-as ``launch.py`` builds them (``experiment=quick``: analytic slot, 128 units, 256 imagination
-starts; ``experiment=demonstrations``, the default, what ``make run`` trains) and the reference
+sizes, H = 15, for PhysDreamer with each dynamics slot, our Dreamer baseline, the default as
+``launch.py`` builds it (what ``make run`` trains: analytic slot, 128 units, 256 imagination
+starts) and the reference
 Dreamer v1 built from TorchRL's own modules (``_reference_dreamer.py``), in one run; with the
 FLOPs of each update (``FlopCounterMode``) and the achieved GFLOP/s against this
 machine's fp32 matmul peak, measured in the same run.
@@ -44,8 +44,7 @@ from physdreamer.agent.learner import Learner  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 #: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
 PRESETS = {
-    "the default (demonstrations)": [],
-    "CPU preset (quick)": ["experiment=quick"],
+    "the default": [],
 }
 
 
@@ -77,7 +76,9 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
 def preset_learner(overrides: list[str]) -> Learner:
     """The agent and learner of ``launch.py <overrides>`` (its config, built by
     ``physdreamer.runs.build``), at the preset's own sizes and options."""
-    import physdreamer.config  # noqa: F401  (registers the schema)
+    import physdreamer.config
+
+    physdreamer.config.register()
     from physdreamer.runs.build import build_agent, build_learner
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):

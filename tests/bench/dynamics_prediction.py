@@ -31,7 +31,9 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from hydra.utils import instantiate  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-import physdreamer.config  # noqa: E402, F401  (registers the schema)
+import physdreamer.config  # noqa: E402
+
+physdreamer.config.register()
 from physdreamer.agent.dynamics.analytic import analytic_dynamics  # noqa: E402
 from physdreamer.agent.learner import pretrain_dynamics  # noqa: E402
 from physdreamer.agent.losses import KLOptions  # noqa: E402

@@ -5,7 +5,7 @@ through the actor loss's own imagination (``ActorLoss``).
 When the actor settles on a behaviour that scores badly in the simulator, this shows whether
 the world model is what prefers it.
 
-    python tests/bench/imagined_returns.py outputs/<run> [--seed 0] [--imagine-env mean]
+    python tests/bench/imagined_returns.py outputs/<run> [--seed 0]
         [--starts scripted|actor] [--train-actor 300 --train-on replay|recent|starts]
         [--scale 0.8]
 
@@ -32,12 +32,14 @@ from physdreamer.agent.learner import Learner
 from physdreamer.agent.losses import ActorLoss
 from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward, velocity_reward
 from physdreamer.config import run_folder_config
-from physdreamer.results.report import effective_config
+from physdreamer.results.folders import effective_config
 from physdreamer.runs.build import build_agent, checkpoint_meta
 from physdreamer.runs.checkpoint import load_checkpoint
+from physdreamer.runs.collection import RECURRENT_KEYS
 from physdreamer.runs.environment import scripted_policy
+from physdreamer.runs.evaluate import evaluation_env
 from physdreamer.runs.replay import recent_replay, reopen_replay, sample_slices
-from physdreamer.runs.train import RECURRENT_KEYS, Run, evaluation_env
+from physdreamer.runs.run import Run
 
 CONSTANT_ACTIONS = {
     "spin left (-1, 1)": (-1.0, 1.0),
@@ -121,8 +123,6 @@ def main() -> None:
                         help="imagination starts: the run's replay, or the filtered latents of "
                         "the scripted controller following the evaluation lake's shore, or of "
                         "the actor's own evaluation rollout (real rewards beside imagined)")
-    parser.add_argument("--imagine-env", choices=("run", "sample", "mean"), default="run",
-                        help="environment prior in imagination (run: as the run's agent)")
     parser.add_argument("--train-actor", type=int, default=0, metavar="N",
                         help="first train the actor alone for N updates on the run's replay")
     parser.add_argument("--train-on", choices=("replay", "recent", "starts"), default="replay",
@@ -177,8 +177,6 @@ def main() -> None:
             actor_loss = ActorLoss(
                 actor, agent.value, model, horizon=agent.horizon, gamma=agent.gamma,
                 lmbda=agent.lmbda, slow_value=agent.slow_value,
-                env_sample=agent.env_sample if args.imagine_env == "run"
-                else args.imagine_env == "sample",
             )
             _, trajectory = actor_loss(latents)
             x_hat = trajectory.get("proprio", None)

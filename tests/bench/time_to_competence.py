@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from physdreamer.runs.metrics import read_metrics  # noqa: E402
+from physdreamer.results.folders import read_metrics  # noqa: E402
 
 R_DIST, R_VEL = "eval/reward_distance_mean", "eval/reward_velocity_mean"
 BAR = dict(r_distance=2.0, r_velocity=0.8, keep_distance=1.5, keep_velocity=0.7)

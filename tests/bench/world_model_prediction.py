@@ -4,7 +4,7 @@ Trains world models only (encoder, environment RSSM, decoder, reward head; the a
 on a fixed replay folder, one per variant of agent options, then measures on held-out slices:
 the raw environment KL, and the open-loop error of the reward head's ``r_distance`` along the
 environment prior driven by the true velocities (what imagination with an exact physics
-engine sees; prior samples or means, as the variant's ``imagine_env``), 1..H steps after
+engine sees; prior samples, as the agent imagines), 1..H steps after
 ``observed`` filtered steps, against the trivial prediction "the last observed r_distance"
 and against the filter's own (posterior) error; with a distance
 head, the same three for the distance itself (m), and the prior's and posterior's distance error
@@ -30,7 +30,9 @@ sys.path.insert(0, str(ROOT))
 
 from hydra import compose, initialize_config_dir  # noqa: E402
 
-import physdreamer.config  # noqa: E402, F401  (registers the schema)
+import physdreamer.config  # noqa: E402
+
+physdreamer.config.register()
 from physdreamer.agent.learner import Learner  # noqa: E402
 from physdreamer.agent.losses import gaussian_kl  # noqa: E402
 from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward  # noqa: E402
@@ -63,8 +65,7 @@ def open_loop_reward_errors(agent, batch, observed: int, horizon: int) -> dict[s
         d_prior, d_post, d_constant, near, d_prior_near, d_post_near = [], [], [], [], [], []
         last, last_d = target[:, observed - 1], distance[:, observed - 1]
         for k in range(observed + 1, observed + horizon + 1):
-            mean, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])
-            state = state if agent.env_sample else mean  # as the agent imagines
+            _, _, state, belief = model.env_rssm.prior_step(state, belief, x[:, k - 1])  # sampled
             feature = torch.cat([state, belief, dyn["state"][:, k], dyn["belief"][:, k]], -1)
             posterior = model.feature(latents[:, k])
             prior = r_distance(model, feature, x[:, k])

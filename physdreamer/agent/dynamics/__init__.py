@@ -1,4 +1,4 @@
-"""The dynamics slot (DESIGN §4): one interface, three implementations.
+"""The dynamics slot (docs/design.md §4): one interface, three implementations.
 
 ``learned`` and ``frozen`` live in :mod:`physdreamer.agent.dynamics.learned`; ``analytic``
 (the robots' equations) in :mod:`physdreamer.agent.dynamics.analytic`; ``analytic_randomised``

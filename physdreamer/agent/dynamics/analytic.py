@@ -1,5 +1,6 @@
-"""The robots' equations (DESIGN §3) as the ``analytic`` dynamics slot: batched, differentiable
-torch that reproduces the simulator's substeps (``envs/robots.py``) in the body frame.
+"""The robots' equations (docs/design.md §3) as the ``analytic`` dynamics slot: batched,
+differentiable torch that reproduces the simulator's substeps (``envs/robots.py``) in the body
+frame.
 
 One control step = ``SUBSTEPS`` substeps of h = ``SUBSTEP_DT`` with the action held, each in the
 simulator's order: slew the command, lag the actuator, forces from the state at the start of
@@ -116,7 +117,7 @@ class AnalyticDynamics(DynamicsModel):
 
 
 class AnalyticHeronDynamics(AnalyticDynamics):
-    """Heron USV: Fossen 3-DOF relative to a constant current, zero added mass (DESIGN §3):
+    """Heron USV: Fossen 3-DOF relative to a constant current, zero added mass (docs/design.md §3):
     ``ν̇_r = M⁻¹(B T − D(ν_r) ν_r)`` with T = (T_L, T_R) the lagged thrust, B the thruster
     allocation (surge T_L + T_R, yaw y_T (T_R − T_L)), ``D = k diag(linear + quadratic |ν_r|)``.
 

@@ -15,7 +15,7 @@ from torch import nn
 
 
 class DynamicsModel(nn.Module, ABC):
-    """Interface of the dynamics slot (DESIGN §4)."""
+    """Interface of the dynamics slot (docs/design.md §4)."""
 
     state_dim: int
     belief_dim: int

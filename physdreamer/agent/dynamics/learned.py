@@ -16,7 +16,8 @@ CHECKPOINT_KIND = "learned_dynamics"
 
 
 class LearnedDynamics(DynamicsModel):
-    """Dynamics RSSM (DESIGN §4): posterior corrects with the raw ``x [*B, X]``, the transition
+    """Dynamics RSSM (docs/design.md §4): posterior corrects with the raw ``x [*B, X]``, the
+    transition
     consumes the action ``[*B, A]``; ``decode`` is ``MLP(decoder_layers x decoder_units)``, read
     as the mean of a Gaussian of std ``proprio_std`` (v1: 1) in the reconstruction loss.
     ``state_dim = stoch``, ``belief_dim = deter``."""
