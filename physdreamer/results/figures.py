@@ -13,7 +13,16 @@ import numpy as np
 
 from physdreamer.results.folders import HAIRPIN, METRICS, Evaluation, RunFolder, prediction_file
 from physdreamer.results.plots import prediction_errors_plot, robustness_boxplot, transfer_figure
+from physdreamer.results.style import order_groups, seeds_note, short_group_name
 from physdreamer.results.tables import Group, cells, order_conditions, write_csv
+
+
+def display_names(groups: Mapping[Path, Group]) -> dict[str, str]:
+    """Each group's name → its name in figures (:func:`short_group_name`); a name that two
+    groups would share stays the group's own."""
+    short = {g.name: short_group_name(g.agent, g.values) for g in groups.values()}
+    taken = list(short.values())
+    return {name: s if taken.count(s) == 1 else name for name, s in short.items()}
 
 
 def pooled_steps(members: list[Evaluation]) -> dict[str, np.ndarray]:
@@ -29,13 +38,20 @@ def pooled_steps(members: list[Evaluation]) -> dict[str, np.ndarray]:
 def robustness_figure(
     evaluations: list[Evaluation], groups: Mapping[Path, Group], path: Path
 ) -> Path:
-    """Fig. 4: per condition a box per group, over every seed's steps."""
+    """Fig. 4: per condition a box per group (named by :func:`display_names`, in
+    :func:`order_groups`' order), over every seed's steps; the number of seeds in the title."""
+    names = display_names(groups)
     steps: dict[str, dict[str, dict[str, np.ndarray]]] = defaultdict(dict)
+    seeds: dict[str, set] = defaultdict(set)
     for (name, condition), members in cells(evaluations, groups).items():
         pooled = pooled_steps(members)
         if pooled:
-            steps[condition][name] = pooled
-    return robustness_boxplot({c: steps[c] for c in order_conditions(steps)}, path)
+            steps[condition][names[name]] = pooled
+            seeds[names[name]] |= {e.run.seed for e in members if e.steps}
+    order = order_groups(g for c in steps.values() for g in c)
+    ordered = {c: {g: steps[c][g] for g in order if g in steps[c]} for c in order_conditions(steps)}
+    note = seeds_note({g: len(s) for g, s in seeds.items()})
+    return robustness_boxplot(ordered, path, seeds=note)
 
 
 def with_hairpin(evaluation: Evaluation) -> np.ndarray:
@@ -63,19 +79,31 @@ def transfer_comparison(
     if not targets:
         return None
     several = len({c for _, c in targets}) > 1
-    steps, poses = {}, {}
+    names = display_names(groups)
+    steps, poses, seeds = {}, {}, {}
     for (name, condition), members in cells(evaluations, groups).items():
         members = [e for e in members if (e.run.robot, e.condition) in targets]
         pooled = pooled_steps(members)
         if not pooled:
             continue
-        label = f"{name} / {condition}" if several else name
+        label = f"{names[name]} / {condition}" if several else names[name]
         steps[label] = pooled
+        seeds[label] = len({e.run.seed for e in members if e.steps})
         shown = [e for e in members if e.pose is not None and e.lake == "evaluation"]
         if shown:
             poses[label] = with_hairpin(shown[0])
+    order = order_groups(steps)
+    robots = " / ".join(sorted({r for r, _ in targets}))
     lake = envs.evaluation_lake()
-    return transfer_figure(steps, poses, lake.shore, lake.follow_line, path)
+    return transfer_figure(
+        {g: steps[g] for g in order},
+        {g: poses[g] for g in order if g in poses},
+        lake.shore,
+        lake.follow_line,
+        path,
+        seeds=seeds_note(seeds),
+        title=f"Transfer to the {robots.capitalize()}: reward components per step",
+    )
 
 
 def prediction_figure(

@@ -126,27 +126,63 @@ def table(runs: list[Path]) -> str:
     return "\n".join(lines)
 
 
-def plot(runs: list[Path], path: Path) -> None:
+#: the learning-run curves' lowest y values (r_distance, r_velocity): lower ones are clipped
+#: at the edge and marked (a triangle), as the figure's note says
+PLOT_FLOOR = dict(r_distance=-5.0, r_velocity=-0.5)
+
+
+def run_label(run: Path, labels: dict[str, str]) -> str:
+    """A run's name in the legend: ``labels[folder name]`` (``--label NAME=LABEL``), else the
+    folder name with ``_s<seed>`` as ", seed <seed>" and underscores as spaces."""
+    if run.name in labels:
+        return labels[run.name]
+    stem, _, seed = run.name.rpartition("_s")
+    if stem and seed.isdigit():
+        return f"{stem.replace('_', ' ')}, seed {seed}"
+    return run.name.replace("_", " ")
+
+
+def plot(runs: list[Path], path: Path, labels: dict[str, str] | None = None) -> None:
+    """Each run's evaluations against wall minutes, r_distance and r_velocity side by side in
+    the figures' style (``physdreamer.results.style``); the competence bar dashed; values under
+    :data:`PLOT_FLOOR` drawn at the floor with a triangle."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    for run in runs:
+    from physdreamer.results.style import apply_style, metric
+
+    apply_style()
+    labels = labels or {}
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), layout="constrained")
+    clipped = False
+    for i, run in enumerate(runs):
         evals = evaluations(run)
-        minutes = [e["wall_s"] / 60 for e in evals]
+        minutes = np.array([e["wall_s"] / 60 for e in evals])
+        color = f"C{i % 10}"
         for ax, key in zip(axes, ("r_distance", "r_velocity"), strict=True):
-            ax.plot(minutes, [e[key] for e in evals], marker=".", label=run.name)
-    for ax, key, bar, low in zip(axes, ("r_distance", "r_velocity"), (2.0, 0.8), (-5, -0.5),
-                                 strict=True):
-        ax.axhline(bar, color="k", ls="--", lw=0.8)
-        ax.set(xlabel="wall minutes (2-core CPU)", ylabel=f"eval {key} (mean)", ylim=(low, None))
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7)
-    fig.tight_layout()
+            values = np.array([e[key] for e in evals])
+            low = values < PLOT_FLOOR[key]
+            clipped |= bool(low.any())
+            ax.plot(minutes, np.maximum(values, PLOT_FLOOR[key]), marker=".", color=color,
+                    label=run_label(run, labels))
+            ax.plot(minutes[low], np.full(low.sum(), PLOT_FLOOR[key]), "v", color=color, ms=8)
+    bars = []
+    for ax, key, source in zip(axes, ("r_distance", "r_velocity"), (R_DIST, R_VEL), strict=True):
+        bars.append(ax.axhline(BAR[key], color="k", ls="--", lw=1.2,
+                               label=f"competence bar ({BAR[key]})"))
+        ax.set(xlabel="wall time (min, 2-core CPU)", ylabel=metric(source).axis,
+               title=f"evaluation {metric(source).name}")
+        ax.set_ylim(PLOT_FLOOR[key] - 0.05 * (3 - PLOT_FLOOR[key]), None)
+    axes[1].legend(loc="lower right")
+    axes[0].legend(handles=bars[:1], loc="lower right")  # the runs' colours: on the right
+    note = f"; ▼: below {PLOT_FLOOR['r_distance']} / {PLOT_FLOOR['r_velocity']}, drawn at it" \
+        if clipped else ""
+    fig.suptitle(f"Learning runs: evaluation on the evaluation lake against wall time{note}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path)
     print(f"[ttc] wrote {path}")
 
 
@@ -159,6 +195,8 @@ def main() -> None:
     parser.add_argument("--parallel", type=int, default=2)
     parser.add_argument("--read", type=Path, nargs="*", help="only read these run folders")
     parser.add_argument("--plot", type=Path, help="learning-curve PNG of every run")
+    parser.add_argument("--label", action="append", default=[],
+                        help="NAME=LABEL: the legend's name of run folder NAME (--plot)")
     args = parser.parse_args()
     if args.read:
         runs = [r for r in args.read if (r / "metrics.csv").exists()]
@@ -170,7 +208,7 @@ def main() -> None:
         runs = [job[3] for job in jobs]
     print(table(runs))
     if args.plot:
-        plot(runs, args.plot)
+        plot(runs, args.plot, dict(x.split("=", 1) for x in args.label))
 
 
 if __name__ == "__main__":
