@@ -279,4 +279,5 @@ def final_plots(cfg: DictConfig, agent, replay, run: Run) -> None:
             predicted[0].numpy(),
             truth[0].numpy(),
             run.plots / "proprio_prediction.png",
+            slot=cfg.dynamics.name,
         )
