@@ -68,3 +68,24 @@ def test_the_bonus_weight_anneals_linearly_to_zero_and_masked_steps_train_nothin
         Ensemble(3, 2, members=1, layers=1, units=4)
     with pytest.raises(ValueError, match="scale"):
         Disagreement(3, 1, 2, scale=0.0)
+
+
+@pytest.mark.parametrize("kind", ["physdreamer", "dreamer"])
+def test_the_learner_trains_the_ensemble_and_the_actor_sees_its_bonus(kind, sim_batch):
+    from conftest import make_agent
+
+    from physdreamer.agent.learner import Learner
+
+    torch.manual_seed(0)
+    batch = sim_batch()
+    plain = Learner(make_agent(kind, "analytic"))
+    assert plain.agent.explore is None and plain.optimizers["explore"] is None
+    assert "explore_bonus" not in plain.update(batch)
+    agent = make_agent(kind, "analytic", explore_scale=1.0, explore_anneal_updates=10)
+    learner = Learner(agent)
+    before = [p.detach().clone() for p in agent.explore.parameters()]
+    metrics = [learner.update(batch) for _ in range(2)][-1]
+    assert int(agent.explore.steps) == 2
+    assert metrics["loss_explore"] > 0 and metrics["explore_bonus"] > 0
+    assert any(not torch.equal(b, p) for b, p in zip(before, agent.explore.parameters(),
+                                                        strict=True))

@@ -52,6 +52,32 @@ def test_smoke_training_writes_the_run_folder(smoke_run: Path):
     assert counters["env_steps"] == 1000
 
 
+def test_no_evaluation_before_the_first_update_and_each_logs_where_the_time_went(tmp_path):
+    # two prefill episodes (no update after the first), then an episode of 4 updates, an
+    # evaluation owed after each: the untrained agent is evaluated once, at step 0
+    run = tmp_path / "run"
+    ok(launch("experiment=smoke", "train.prefill_episodes=2", "train.env_steps=1500",
+              "train.plots=false", f"hydra.run.dir={run}"))
+    evals = sorted({int(step) for step, _, name, _ in metric_values(run)
+                    if name == "eval/reward_distance_mean"})
+    assert evals == [0, 1000, 1500]
+    assert sorted(p.name for p in (run / "eval").glob("step_*.npz")) == [
+        "step_000000.npz", "step_001000.npz", "step_001500.npz"]
+    rows = {name: float(value) for step, _, name, value in metric_values(run) if step == "1500"}
+    phases = ("collect", "update", "sample", "evaluate", "checkpoint")
+    shares = [rows[f"time/{phase}_share"] for phase in phases]
+    assert all(0 < share < 1 for share in shares) and sum(shares) <= 1.05
+    for phase in phases:
+        assert rows[f"time/{phase}_s"] == pytest.approx(
+            rows[f"time/{phase}_share"] * rows["time/wall_s"], rel=0.05, abs=1.0)
+    # the coverage diagnostic: a share per collection and of the replay so far
+    collected = [float(v) for _, _, name, v in metric_values(run)
+                 if name == "collect/cruising_share"]
+    replay = [float(v) for _, _, name, v in metric_values(run) if name == "replay/cruising_share"]
+    assert len(collected) == len(replay) == 3 and all(0 <= v <= 1 for v in collected + replay)
+    assert replay[-1] == pytest.approx(sum(collected) / 3, rel=1e-4)
+
+
 def test_eval_mode_on_a_run_folder(smoke_run: Path):
     ok(
         launch(

@@ -358,7 +358,7 @@ def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
 
     def rows(folder: Path) -> list[tuple]:
         return [(r["step"], r["updates"], r["name"], r["value"])
-                for r in read_metrics(folder / "metrics.csv") if r["name"] != "time/wall_s"]
+                for r in read_metrics(folder / "metrics.csv") if not r["name"].startswith("time/")]
 
     assert rows(run) == rows(whole)
 
@@ -431,7 +431,7 @@ def test_ten_random_sigkills_leave_the_run_as_if_it_had_never_stopped(tmp_path: 
 
     def rows(folder: Path) -> list[tuple]:
         return [(r["step"], r["updates"], r["name"], r["value"])
-                for r in read_metrics(folder / "metrics.csv") if r["name"] != "time/wall_s"]
+                for r in read_metrics(folder / "metrics.csv") if not r["name"].startswith("time/")]
 
     assert rows(run) == rows(whole)
     killed, reference = replay_rows(run), replay_rows(whole)

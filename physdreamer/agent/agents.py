@@ -17,6 +17,7 @@ from torchrl.envs import Transform
 
 from envs.shore_following import LASER_MAX_RANGE
 from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.exploration import Disagreement
 from physdreamer.agent.heads import make_head
 from physdreamer.agent.losses import (
     ActorLoss,
@@ -42,7 +43,10 @@ class _Agent(nn.Module):
     :class:`~physdreamer.agent.models.BoundedNormalActor`,
     :class:`~physdreamer.agent.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
     ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
-    the value that supplies the lambda-return targets (0: none, v1). The constructor builds, in
+    the value that supplies the lambda-return targets (0: none, v1). ``explore_scale``: the
+    weight of Plan2Explore's ensemble-disagreement bonus in the imagined reward
+    (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none), annealed to 0 over
+    ``explore_anneal_updates`` updates (0: constant). The constructor builds, in
     this order, the world model (:func:`_world_model`), the actor and the value; the remaining
     keywords configure the losses (:meth:`losses`) and the acting policy (:meth:`policy`).
     """
@@ -92,6 +96,8 @@ class _Agent(nn.Module):
         slow_value_rate: float = 0.0,
         x_hat_timing: str = "previous",
         explore_noise: float = 0.3,
+        explore_scale: float = 0.0,
+        explore_anneal_updates: int = 0,
         embed_proprio: bool = False,
     ) -> None:
         super().__init__()
@@ -126,6 +132,12 @@ class _Agent(nn.Module):
         if slow_value_rate > 0:
             self.slow_value = copy.deepcopy(self.value).requires_grad_(False)
         self.return_scale = PercentileScale() if return_norm else None
+        # directed exploration: the ensemble-disagreement bonus in imagination (0: none)
+        self.explore = None
+        if explore_scale > 0:
+            self.explore = Disagreement(
+                feature, action_dim, env_stoch, explore_scale, explore_anneal_updates
+            )
         # the options of the losses and of acting
         self.slow_value_rate = slow_value_rate
         self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
@@ -162,6 +174,7 @@ class _Agent(nn.Module):
                 entropy_scale=self.entropy_scale,
                 slow_value=self.slow_value,
                 return_scale=self.return_scale,
+                bonus=self.explore,
             ),
             ValueLoss(self.value),
         )

@@ -13,7 +13,9 @@ import math
 
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
 from torch import nn
+from torchrl.objectives import LossModule
 
 
 class Ensemble(nn.Module):
@@ -48,9 +50,9 @@ class Ensemble(nn.Module):
 class Disagreement(nn.Module):
     """The novelty bonus: ``K`` members predict the next environment posterior mean from
     ``[feature, action]``; the bonus of a transition is their variance (mean over ``S``)
-    divided by its running mean (an EMA of ``rate``), times ``scale`` annealed linearly to 0 over
-    ``anneal_updates`` training steps (0: constant). Buffers keep the running mean and the
-    step count in checkpoints."""
+    divided by its running mean (an EMA of ``rate``, set by the first batch), times ``scale``
+    annealed linearly to 0 over ``anneal_updates`` training steps (0: constant). Buffers keep
+    the running mean and the step count in checkpoints."""
 
     def __init__(
         self,
@@ -73,6 +75,7 @@ class Disagreement(nn.Module):
         self.scale, self.anneal_updates, self.rate = scale, anneal_updates, rate
         self.register_buffer("steps", torch.zeros((), dtype=torch.long))
         self.register_buffer("mean_disagreement", torch.ones(()))
+        self.register_buffer("initialised", torch.zeros((), dtype=torch.bool))
 
     def weight(self) -> float:
         """The bonus weight now: ``scale``, annealed to 0 over ``anneal_updates`` steps."""
@@ -101,7 +104,35 @@ class Disagreement(nn.Module):
         batch = feature.shape[:-1]
         inputs = torch.cat([feature, action], -1).reshape(-1, feature.shape[-1] + action.shape[-1])
         variance = self.ensemble(inputs).var(0).mean(-1)  # [N]
-        with torch.no_grad():
-            self.mean_disagreement.lerp_(variance.mean(), self.rate)
+        with torch.no_grad():  # the first call sets the running mean (no sync)
+            rate = torch.where(self.initialised, self.rate, 1.0)
+            self.mean_disagreement.lerp_(variance.mean(), rate)
+            self.initialised.fill_(True)
         bonus = self.weight() * variance / self.mean_disagreement.clamp_min(1e-8)
         return bonus.reshape(*batch, 1)
+
+
+class DisagreementLoss(LossModule):
+    """Trains the :class:`Disagreement` ensemble on the world-model pass's detached posterior
+    latents ``[B, T + 1]`` and the replayed actions ``[B, T]``: every member predicts the
+    environment posterior mean of ``k + 1`` from the feature of ``k`` and the action taken at
+    ``k``, over the transitions with no episode start between (``"keep"``)."""
+
+    def __init__(self, bonus: Disagreement, world_model: nn.Module) -> None:
+        super().__init__()
+        self.bonus = bonus
+        self.__dict__["world_model"] = world_model  # read-only here: not this loss's module
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, latents: TensorDictBase, action: torch.Tensor) -> TensorDict:
+        feature = self.world_model.feature(latents)[:, :-1]
+        target = latents.get(("env", "post_mean"))[:, 1:]
+        mask = latents.get("keep")[:, 1:]
+        flat = feature.shape[0] * feature.shape[1]
+        loss = self.bonus.loss(
+            feature.reshape(flat, -1), action.reshape(flat, -1), target.reshape(flat, -1),
+            mask.reshape(flat),
+        )
+        return TensorDict(loss_explore=loss)

@@ -18,9 +18,10 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from physdreamer.agent.dynamics.learned import LearnedDynamics
+from physdreamer.agent.exploration import DisagreementLoss
 from physdreamer.agent.losses import DynamicsLoss, KLOptions
 
-OPTIMIZERS = ("model", "dynamics", "actor", "value")
+OPTIMIZERS = ("model", "dynamics", "actor", "value", "explore")
 
 
 def clipped_step(
@@ -102,13 +103,19 @@ class Learner:
             if self.trains_dynamics
             else None
         )
+        explore = agent.explore
+        self.explore_loss = DisagreementLoss(explore, world_model) if explore is not None else None
         self.params = {
             "model": model_params,
             "dynamics": list(dynamics.parameters()) if self.trains_dynamics else [],
             "actor": list(agent.actor.parameters()),
             "value": list(agent.value.parameters()),
+            "explore": list(explore.parameters()) if explore is not None else [],
         }
-        lrs = {"model": model_lr, "dynamics": dynamics_lr, "actor": actor_lr, "value": value_lr}
+        lrs = {
+            "model": model_lr, "dynamics": dynamics_lr, "actor": actor_lr, "value": value_lr,
+            "explore": model_lr,
+        }
         self.optimizers = {name: _adam(self.params[name], lrs[name]) for name in OPTIMIZERS}
         self.num_updates = 0
         self.num_dynamics_updates = 0
@@ -140,6 +147,10 @@ class Learner:
         metrics = dict(losses.items())
         if self.optimizers["model"] is not None:
             metrics["grad_norm_model"] = self._step("model", _sum_losses(losses))
+        if self.explore_loss is not None:  # the ensemble, on the same (detached) latents
+            explore = self.explore_loss(latents, batch.get("action"))
+            self._step("explore", explore["loss_explore"])
+            metrics |= dict(explore.items())
         self.num_updates += 1
         return metrics, latents
 

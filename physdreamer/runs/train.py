@@ -21,6 +21,7 @@ from physdreamer.results.plots import learning_curves, proprio_prediction
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from physdreamer.runs.collection import RECURRENT_KEYS, collection_metrics, make_collector
+from physdreamer.runs.diagnostics import Coverage, PhaseTimer
 from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import make_replay, reopen_replay, sample_slices, save_replay
@@ -82,7 +83,7 @@ class Training:
         self.meta = checkpoint_meta(cfg)
         self.counters = {
             "env_steps": 0, "episodes": 0, "metrics_rows": 0, "wall_s": 0,
-            "updates_owed": 0, "eval_owed": 0,
+            "updates_owed": 0, "eval_owed": 0, "eval_updates": 0,
         }
         if run.checkpoint.exists():
             # before loading, so that a changed size is named as the setting, not as a shape
@@ -105,6 +106,8 @@ class Training:
             if run.replay.is_dir() and any(run.replay.iterdir()):
                 discard_orphan_replay(run, cfg.resume_fresh)
             self.replay = make_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
+        self.timer = PhaseTimer(self.counters)
+        self.coverage = Coverage(self.counters, cfg.robot.target_speed)
         self.logger = MetricsLogger(run.root, cfg, keep_rows=self.counters["metrics_rows"])
         self.started, self.wall_before = time.monotonic(), self.counters.get("wall_s", 0)
         self.collector: Collector | None = None
@@ -117,8 +120,14 @@ class Training:
         episode: uniform random (or held, or demonstrations) during the prefill, then the
         agent's exploring policy."""
         while self.counters["env_steps"] < self.cfg.train.env_steps and not stop.requested:
-            self.collector = make_collector(self.cfg, self.agent, self.counters)
-            yield from self.collector
+            with self.timer("collect"):
+                self.collector = make_collector(self.cfg, self.agent, self.counters)
+                batches = iter(self.collector)
+                batch = next(batches, None)
+            while batch is not None:
+                yield batch
+                with self.timer("collect"):
+                    batch = next(batches, None)
             self.collector.shutdown()
             self.collector = None
 
@@ -131,7 +140,7 @@ class Training:
         self.replay.extend(batch.exclude(*RECURRENT_KEYS).reshape(-1).cpu())
         self.counters["env_steps"] += batch.numel()
         self.counters["episodes"] += int(batch["next", "done"].sum())
-        self.log(collection_metrics(batch))
+        self.log(collection_metrics(batch) | self.coverage.update(batch))
         if self.counters["env_steps"] >= t.prefill_episodes * EPISODE_STEPS:
             owed = round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)
             self.counters["updates_owed"] += owed
@@ -144,20 +153,30 @@ class Training:
         ``train.checkpoint_every_updates`` the training metrics and a checkpoint."""
         with torch_threads(self.cfg.threads):
             while self.counters["updates_owed"] > 0 and not stop.requested:
-                metrics = self.learner.update(self.batch(), dynamics_batches=self.batch)
+                with self.timer("sample"):
+                    batch = self.batch()
+                with self.timer("update"):
+                    metrics = self.learner.update(batch, dynamics_batches=self.batch)
                 self.counters["updates_owed"] -= 1
                 if self.learner.num_updates % self.cfg.train.checkpoint_every_updates == 0:
                     self.log({f"train/{k}": v for k, v in metrics.items()})
                     self.checkpoint()
 
     def evaluate(self, stop: GracefulStop, bar) -> None:
-        """The owed evaluation (``eval/step_<env steps>.npz``), logged with the wall time."""
+        """The owed evaluation (``eval/step_<env steps>.npz``), logged with the wall time and
+        its phases (``time/*``); none while no update has changed the policy since the last
+        one (the prefill)."""
         if stop.requested or not self.counters["eval_owed"]:
             return
-        tag = f"step_{self.counters['env_steps']:06d}"
-        self.last_eval = run_evaluation(self.cfg, self.agent, self.run, tag, self.eval_seed)
-        self.log(self.last_eval | self.wall())
         self.counters["eval_owed"] = 0
+        if self.learner.num_updates == self.counters["eval_updates"]:
+            return
+        tag = f"step_{self.counters['env_steps']:06d}"
+        with self.timer("evaluate"):
+            self.last_eval = run_evaluation(self.cfg, self.agent, self.run, tag, self.eval_seed)
+        self.counters["eval_updates"] = self.learner.num_updates
+        wall = self.wall()
+        self.log(self.last_eval | wall | self.timer.metrics(wall["time/wall_s"]))
         bar.write(
             f"[physdreamer] {self.counters['env_steps']} env steps, "
             f"{self.learner.num_updates} updates: "
@@ -170,17 +189,18 @@ class Training:
         settings); nothing before the first steps are stored (nothing to resume)."""
         if not len(self.replay):
             return
-        self.wall()
-        save_replay(self.replay)
-        self.counters["replay_writes"] = self.replay.write_count
-        self.counters["metrics_rows"] = self.logger.rows
-        save_checkpoint(
-            self.run.checkpoint,
-            modules={"agent": self.agent},
-            optimizers={"learner": self.learner},
-            counters=self.counters,
-            meta=self.meta | {"settings": learning_settings(self.cfg)},
-        )
+        with self.timer("checkpoint"):
+            self.wall()
+            save_replay(self.replay)
+            self.counters["replay_writes"] = self.replay.write_count
+            self.counters["metrics_rows"] = self.logger.rows
+            save_checkpoint(
+                self.run.checkpoint,
+                modules={"agent": self.agent},
+                optimizers={"learner": self.learner},
+                counters=self.counters,
+                meta=self.meta | {"settings": learning_settings(self.cfg)},
+            )
 
     # ------------------------------------------------------------------ bookkeeping
 

@@ -45,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
 PRESETS = {
     "the default": [],
+    "+ exploration (disagreement)": ["agent.model.explore_scale=1.0"],
 }
 
 

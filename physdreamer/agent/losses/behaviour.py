@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import LossModule
 
+from physdreamer.agent.exploration import Disagreement
 from physdreamer.agent.heads import MSEHead
 from physdreamer.agent.imagination import imagine
 from physdreamer.agent.losses.terms import PercentileScale, lambda_return, parameters_held_out
@@ -30,7 +31,9 @@ class ActorLoss(LossModule):
     (:func:`lambda_return`) covers ``s_1..s_{H-1}`` bootstrapped with ``v(s_H)``, and ``discount
     = gamma^t``. ``slow_value`` (an EMA copy of the value, DreamerV2's slow target), if given,
     supplies the values in ``R``. ``return_scale`` (a :class:`PercentileScale`), if given,
-    divides ``R`` by DreamerV3's ``max(1, P95 - P5)``. The world model (dynamics slot included)
+    divides ``R`` by DreamerV3's ``max(1, P95 - P5)``. ``bonus`` (a :class:`Disagreement`), if
+    given, adds its novelty bonus of each imagined transition (from ``s_i`` with the action
+    taken there) to the reward of ``s_i``. The world model (dynamics slot included)
     is held out of the graph: gradients flow through it and none lands in it. The value head is
     not held out, so that :class:`ValueLoss` reuses its raw outputs instead of running it again:
     differentiate ``loss_actor`` w.r.t. the actor's parameters only (the learner does, with
@@ -66,6 +69,7 @@ class ActorLoss(LossModule):
         entropy_scale: float = 0.0,
         slow_value: MSEHead | None = None,
         return_scale: PercentileScale | None = None,
+        bonus: Disagreement | None = None,
     ) -> None:
         super().__init__()
         if start_temperature is not None and (imagine_subsample is None or start_temperature <= 0):
@@ -79,6 +83,7 @@ class ActorLoss(LossModule):
         self.__dict__["value"] = value  # not registered twice: ValueLoss owns it
         self.__dict__["slow_value"] = slow_value
         self.__dict__["return_scale"] = return_scale
+        self.__dict__["bonus"] = bonus  # trained by its own loss (DisagreementLoss)
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.entropy_scale = imagine_subsample, entropy_scale
 
@@ -106,6 +111,11 @@ class ActorLoss(LossModule):
             reward = model.predict_reward(
                 feature[:, :-1], None if proprio is None else proprio[:, :-1]
             )
+        bonus = None
+        if self.bonus is not None:
+            with parameters_held_out(self.bonus):
+                bonus = self.bonus.bonus(feature[:, :-1], trajectory["action"][:, 1:])
+            reward = reward + bonus
         raw_value = self.value(feature)
         if self.slow_value is None:
             value = self.value.predict(raw_value)
@@ -130,6 +140,8 @@ class ActorLoss(LossModule):
             imagined_reward=reward.detach().mean(),
             value_spread=value[:, 0].detach().std(),
         )
+        if bonus is not None:
+            losses["explore_bonus"] = bonus.detach().mean()
         return losses, out
 
 

@@ -1,0 +1,52 @@
+"""The run diagnostics: which collected steps count as cruising on the line, and the phase
+timer that keeps counting across a resume (its seconds live in the checkpointed counters)."""
+
+from __future__ import annotations
+
+import time
+
+import torch
+from tensordict import TensorDict
+
+from physdreamer.runs.diagnostics import Coverage, PhaseTimer, cruising
+
+
+def _batch(distance: list[float], speed: list[float]) -> TensorDict:
+    n = len(distance)
+    proprio = torch.zeros(n, 3)
+    proprio[:, 0] = torch.tensor(speed)
+    next_ = TensorDict(distance=torch.tensor(distance).unsqueeze(-1), proprio=proprio,
+                       batch_size=[n])
+    return TensorDict(next=next_, batch_size=[n])
+
+
+def test_cruising_is_near_the_line_and_moving_forward_at_speed():
+    batch = _batch([10.0, 10.9, 11.2, 9.5, 10.0, 8.0], [1.0, 0.75, 1.0, 0.6, -1.0, 1.0])
+    assert cruising(batch, target_speed=1.0).tolist() == [True, True, False, False, False, False]
+    assert cruising(batch, target_speed=0.8).tolist() == [True, True, False, True, False, False]
+
+
+def test_coverage_reports_the_batch_and_the_whole_replay():
+    counters: dict = {}
+    coverage = Coverage(counters, target_speed=1.0)
+    first = coverage.update(_batch([10.0, 10.0, 5.0, 5.0], [1.0, 1.0, 1.0, 1.0]))
+    second = coverage.update(_batch([10.0, 5.0], [1.0, 1.0]))
+    assert first == {"collect/cruising_share": 0.5, "replay/cruising_share": 0.5}
+    assert second["collect/cruising_share"] == 0.5
+    assert second["replay/cruising_share"] == 3 / 6
+    resumed = Coverage(dict(counters), target_speed=1.0)  # from a checkpoint's counters
+    assert resumed.update(_batch([5.0], [0.0]))["replay/cruising_share"] == 3 / 7
+
+
+def test_the_phase_timer_accumulates_into_the_counters_it_was_given():
+    counters = {"update_s": 2.0}
+    timer = PhaseTimer(counters)
+    with timer("update"):
+        time.sleep(0.05)
+    with timer("collect"):
+        pass
+    assert 2.04 < counters["update_s"] < 2.5 and 0 <= counters["collect_s"] < 0.05
+    metrics = timer.metrics(wall_s=10.0)
+    assert metrics["time/update_s"] == counters["update_s"]
+    assert metrics["time/update_share"] == counters["update_s"] / 10.0
+    assert timer.metrics(wall_s=0)["time/update_share"] == 0.0
