@@ -36,7 +36,11 @@ eval:
 
 hydra:
   job:
+    name: launch  # the log file: launch.log in the run folder
     chdir: false
+  callbacks:
+    launch_check:  # validates the config before the run folder exists (a refusal writes nothing)
+      _target_: physdreamer.config.checks.LaunchCheck
   run:
     dir: ${resume_or:${resume},outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${mode}_${agent.name}_${robot.name}_${perturbation.name}_s${seed}}
   sweep:

@@ -37,6 +37,7 @@ class Mode(Choice):
 class LoggerBackend(Choice):
     csv = "csv"
     wandb = "wandb"
+    tensorboard = "tensorboard"
     none = "none"
 
 
@@ -201,7 +202,9 @@ class Config:
     mode: Mode = Mode.train
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda
-    threads: int = 2  # torch intra-op threads of updates (acting runs on one)
+    # torch intra-op threads of updates (acting runs on one); null: the job's CPU allocation
+    # (SLURM_CPUS_PER_TASK under SLURM), else 2
+    threads: int | None = None
     progress: bool | None = None  # tqdm bar; None = only when stdout is a TTY
     resume: str | None = None  # a run folder to continue (train mode); it must exist
     # a run folder with a replay but no checkpoint.pt is refused (its replay is kept); true

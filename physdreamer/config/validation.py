@@ -13,6 +13,7 @@ from hydra.utils import get_method
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from physdreamer.config.checks import check_machine, check_schema_keys
 from physdreamer.config.folders import (
     PRETRAIN,
     condition,
@@ -114,6 +115,8 @@ def _check_numbers(cfg: DictConfig) -> None:
             raise ValueError(f"{key} must be finite, got {value}")
     for key, bound, inclusive in _BOUNDS:
         value = OmegaConf.select(cfg, key)
+        if value is None and key == "threads":
+            continue  # the job's CPU allocation
         if not (value >= bound if inclusive else value > bound):
             raise ValueError(f"{key} must be {'>=' if inclusive else '>'} {bound}, got {value}")
 
@@ -121,6 +124,8 @@ def _check_numbers(cfg: DictConfig) -> None:
 def validate(cfg: DictConfig) -> None:
     """Checks that need the whole config; raises ValueError naming the problem."""
     check_resume(cfg)
+    check_schema_keys(cfg)
+    check_machine(cfg)
     _check_numbers(cfg)
     if cfg.mode == Mode.eval:
         if not cfg.run_dir:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 import signal
 import sys
@@ -73,6 +74,22 @@ def progress(total: int, desc: str, enabled: bool | None, initial: int = 0) -> t
     return tqdm(
         total=total, initial=initial, desc=desc, disable=disable, dynamic_ncols=True, unit="step"
     )
+
+
+#: torch threads of updates where neither ``threads`` nor a scheduler's allocation says
+DEFAULT_THREADS = 2
+
+
+def job_threads(threads: int | None) -> int:
+    """The torch threads of updates: ``threads`` when set, else the CPUs the scheduler gave the
+    job (``SLURM_CPUS_PER_TASK``), else :data:`DEFAULT_THREADS` (at most the CPUs this process
+    may use)."""
+    if threads is not None:
+        return int(threads)
+    allocated = os.environ.get("SLURM_CPUS_PER_TASK", "")
+    if allocated.isdigit() and int(allocated) > 0:
+        return int(allocated)
+    return max(1, min(DEFAULT_THREADS, len(os.sched_getaffinity(0))))
 
 
 @contextmanager
