@@ -38,7 +38,7 @@ _RESUMED: dict[str, dict[str, bytes]] = {}
 #: config keys (a prefix covers its subtree) a resume may change: how the run is driven and
 #: how long it goes on, not what it learns
 RESUMABLE_CHANGES = (
-    "resume", "resume_fresh", "progress", "threads", "device", "logger",
+    "resume", "resume_fresh", "progress", "progress_every_s", "threads", "device", "logger",
     "train.env_steps", "train.plots", "train.checkpoint_every_updates", "train.disk_reserve_mb",
     "eval.conditions",
 )

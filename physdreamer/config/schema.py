@@ -206,6 +206,8 @@ class Config:
     # (SLURM_CPUS_PER_TASK under SLURM), else 2
     threads: int | None = None
     progress: bool | None = None  # tqdm bar; None = only when stdout is a TTY
+    # without a bar (progress=false, or no TTY): a progress line every this many seconds (0: none)
+    progress_every_s: float = 60.0
     resume: str | None = None  # a run folder to continue (train mode); it must exist
     # a run folder with a replay but no checkpoint.pt is refused (its replay is kept); true
     # discards that replay and the metrics and trains afresh there (no effect with a checkpoint)

@@ -46,6 +46,7 @@ BOOKKEEPING = (
     "resume",
     "resume_fresh",
     "progress",
+    "progress_every_s",
     "threads",
     "device",
     "logger",

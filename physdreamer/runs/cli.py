@@ -37,6 +37,7 @@ def app(cfg: DictConfig) -> None:
     from physdreamer.runs import modes
     from physdreamer.runs.runtime import job_threads
 
+    print(f"[physdreamer] mode={cfg.mode.value}, run folder: {run_dir}", flush=True)
     cfg.threads = job_threads(cfg.threads)
     torch.set_num_threads(cfg.threads)
     try:

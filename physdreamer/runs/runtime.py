@@ -1,4 +1,5 @@
-"""Process-level helpers of long runs: graceful SIGTERM/SIGINT, progress bars, seeding."""
+"""Process-level helpers of long runs: graceful SIGTERM/SIGINT, progress bars and report lines,
+the threads of a job, seeding."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import os
 import random
 import signal
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -67,13 +69,70 @@ class GracefulStop:
         self.restore()
 
 
-def progress(total: int, desc: str, enabled: bool | None, initial: int = 0) -> tqdm:
-    """A tqdm bar; ``enabled=None`` shows it only when stdout is a TTY (not under joblib,
-    submitit or CI)."""
-    disable = not sys.stdout.isatty() if enabled is None else not enabled
-    return tqdm(
-        total=total, initial=initial, desc=desc, disable=disable, dynamic_ncols=True, unit="step"
-    )
+class ProgressLines:
+    """A progress report for logs (no TTY: ``nohup``, a scheduler, CI): one line every
+    ``every_s`` seconds of wall time, with the count, the last ``set_postfix`` values, the
+    elapsed time and an estimate of the time left; the methods of a tqdm bar that the loops
+    use."""
+
+    def __init__(self, total: int, desc: str, every_s: float, initial: int = 0) -> None:
+        self.total, self.desc, self.every_s = total, desc, every_s
+        self.n = self.initial = initial
+        self.started = self.last = time.monotonic()
+        self.postfix: dict[str, object] = {}
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        self._maybe_report()
+
+    def set_postfix(self, **values: object) -> None:
+        self.postfix = values
+        self._maybe_report()
+
+    def write(self, line: str) -> None:
+        print(line, flush=True)
+
+    def close(self) -> None:
+        pass
+
+    def line(self) -> str:
+        """``[train] 12000/40000 (30%) updates=2000 r_dist=1.2 | 0:12:00 elapsed, ~0:28:00
+        left``."""
+        elapsed = time.monotonic() - self.started
+        done = self.n - self.initial
+        left = (self.total - self.n) * elapsed / done if done > 0 else float("nan")
+        share = 100 * self.n / self.total if self.total else 100.0
+        extra = " ".join(
+            f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.postfix.items()
+        )
+        return (
+            f"[{self.desc}] {self.n}/{self.total} ({share:.0f}%) {extra} | "
+            f"{_clock(elapsed)} elapsed, ~{_clock(left)} left"
+        )
+
+    def _maybe_report(self) -> None:
+        now = time.monotonic()
+        if self.every_s > 0 and now - self.last >= self.every_s:
+            self.last = now
+            print(self.line(), flush=True)
+
+
+def _clock(seconds: float) -> str:
+    if seconds != seconds:  # nan: nothing to estimate from yet
+        return "?"
+    seconds = int(seconds)
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+def progress(
+    total: int, desc: str, enabled: bool | None, initial: int = 0, every_s: float = 0.0
+) -> tqdm | ProgressLines:
+    """A tqdm bar where it is shown (``enabled``, or for ``None`` when stdout is a TTY), else
+    :class:`ProgressLines` reporting every ``every_s`` seconds (never for 0)."""
+    shown = sys.stdout.isatty() if enabled is None else enabled
+    if not shown:
+        return ProgressLines(total, desc, every_s, initial)
+    return tqdm(total=total, initial=initial, desc=desc, dynamic_ncols=True, unit="step")
 
 
 #: torch threads of updates where neither ``threads`` nor a scheduler's allocation says

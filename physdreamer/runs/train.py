@@ -21,6 +21,7 @@ from physdreamer.results.plots import learning_curves, proprio_prediction
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from physdreamer.runs.collection import RECURRENT_KEYS, collection_metrics, make_collector
+from physdreamer.runs.console import training_summary
 from physdreamer.runs.diagnostics import Coverage, PhaseTimer
 from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger
@@ -41,7 +42,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     torch.set_num_threads(1)  # acting and evaluation; updates run with cfg.threads
     if run.counters["env_steps"] == 0:
         run.evaluate_untrained()
-    bar = progress(cfg.train.env_steps, "train", cfg.progress, initial=run.counters["env_steps"])
+    bar = progress(
+        cfg.train.env_steps, "train", cfg.progress, initial=run.counters["env_steps"],
+        every_s=cfg.get("progress_every_s", 0.0),
+    )
     run.update(stop)  # what a killed run had collected for but not done
     run.evaluate(stop, bar)
     for batch in run.collect(stop):  # one episode at a time: the prefill, then the policy
@@ -65,6 +69,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     )
     if cfg.train.plots:
         final_plots(cfg, run.agent, run.replay, run.run)
+    print(training_summary(run.run), flush=True)
     return run.last_eval
 
 
