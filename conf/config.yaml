@@ -15,6 +15,7 @@ defaults:
   - logger: csv
   - _self_
   - experiment: null
+  - override hydra/help: physdreamer
 
 velocity_reward: analytic     # r_velocity from the imagined velocity (learned: the reward head's)
 train:

@@ -63,3 +63,14 @@ def test_a_refused_resume_keeps_the_run_folder(tmp_path: Path):
     result = launch(f"resume={run}", "train.batch_size=0")
     assert result.returncode == 1 and result.stderr.startswith("config error: ")
     assert (run / ".hydra" / "config.yaml").is_file()
+
+
+def test_help_says_what_the_app_does_its_modes_groups_and_keys():
+    out = launch("--help").stdout
+    assert out.startswith("physdreamer: Dreamer with its world model split in two")
+    for mode in ("train", "eval", "pretrain_dynamics", "transfer", "transfer_comparison", "report"):
+        assert f"\n  {mode} " in out, mode
+    assert "agent: dreamer, dreamer_proprio, physdreamer" in out
+    assert "logger: csv, none, tensorboard, wandb" in out
+    for key in ("seed=", "train.env_steps=", "resume=", "eval.lake=", "device=", "threads="):
+        assert f"\n  {key}" in out, key
