@@ -13,7 +13,7 @@ import pytest
 matplotlib.use("Agg")
 import matplotlib.text  # noqa: E402
 
-from physdreamer.results import plots  # noqa: E402
+from physdreamer.results import curves, plots  # noqa: E402
 from physdreamer.results.figures import display_names  # noqa: E402
 from physdreamer.results.style import CONDITION_ORDER, metric_label, seeds_note  # noqa: E402
 from physdreamer.results.tables import Group  # noqa: E402
@@ -25,14 +25,15 @@ GROUPS = ("PhysDreamer", "Dreamer")
 def drawn(monkeypatch) -> list:
     """The figures the plot functions save, in order (still open)."""
     figures = []
-    save = plots._save
+    save = plots.save_figure
 
     def keep(fig, path, layout=True):
         figures.append(fig)
         fig.canvas.draw()
         return save(fig, path, layout)
 
-    monkeypatch.setattr(plots, "_save", keep)
+    monkeypatch.setattr(plots, "save_figure", keep)
+    monkeypatch.setattr(curves, "save_figure", keep)
     return figures
 
 
@@ -137,7 +138,7 @@ def test_learning_curves_are_grouped_labelled_and_draw_the_free_bits_floor(
         for name in ("eval/reward_distance_mean", "eval/reward_velocity_mean", "time/wall_s"):
             rows.append(f"{1000 * i},{100 * i},{name},{0.5 * i}")
     (run / "metrics.csv").write_text("\n".join(rows) + "\n")
-    plots.learning_curves(run / "metrics.csv", tmp_path / "lc.png")
+    curves.learning_curves(run / "metrics.csv", tmp_path / "lc.png")
     (fig,) = drawn
     headings = [s._suptitle.get_text() for s in fig.subfigs]
     assert headings == ["world model", "actor-critic", "evaluation",
@@ -160,7 +161,7 @@ def test_learning_curves_leave_the_floor_out_without_a_config(drawn, tmp_path: P
     (tmp_path / "metrics.csv").write_text(
         "step,updates,name,value\n0,1,train/loss_model_kl,3.0\n0,2,train/loss_model_kl,3.0\n"
     )
-    plots.learning_curves(tmp_path / "metrics.csv", tmp_path / "lc.png")
+    curves.learning_curves(tmp_path / "metrics.csv", tmp_path / "lc.png")
     (fig,) = drawn
     (ax,) = [a for a in fig.get_axes() if a.axison]
     assert not [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]

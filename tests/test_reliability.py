@@ -22,8 +22,8 @@ from torch import nn
 
 from envs.shore_following import ShoreFollowingEnv
 from physdreamer import config as schema
+from physdreamer.results.curves import learning_curves
 from physdreamer.results.folders import FIELDS, read_metrics
-from physdreamer.results.plots import learning_curves
 from physdreamer.runs.checkpoint import (
     load_checkpoint,
     previous_path,

@@ -17,8 +17,8 @@ from conftest import compose_cfg, launch, ok
 from omegaconf import OmegaConf
 
 from physdreamer.config import ReportConf, validate
+from physdreamer.results.curves import learning_curves, metric_family
 from physdreamer.results.folders import METRICS, Evaluation, ReportError, load_run, read_metrics
-from physdreamer.results.plots import learning_curves, metric_family
 from physdreamer.results.report import write_report
 from physdreamer.results.tables import assign_groups, splitting_keys
 from physdreamer.runs.evaluate import summarize

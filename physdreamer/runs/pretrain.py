@@ -28,7 +28,8 @@ from physdreamer.config import (
     save_config,
     with_groups,
 )
-from physdreamer.results.plots import learning_curves, proprio_prediction
+from physdreamer.results.curves import learning_curves
+from physdreamer.results.plots import proprio_prediction
 from physdreamer.runs.environment import make_env, scripted_policy
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import make_replay, sample_slices, save_replay

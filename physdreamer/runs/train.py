@@ -17,7 +17,8 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
 from physdreamer.config import EPISODE_STEPS, learning_settings, settings_differences
-from physdreamer.results.plots import learning_curves, proprio_prediction
+from physdreamer.results.curves import learning_curves
+from physdreamer.results.plots import proprio_prediction
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from physdreamer.runs.collection import RECURRENT_KEYS, collection_metrics, make_collector

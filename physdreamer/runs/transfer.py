@@ -11,7 +11,8 @@ from omegaconf import DictConfig
 from torch import nn
 
 from physdreamer.config import run_folder_config, target_config
-from physdreamer.results.plots import learning_curves, reward_boxplot, trajectories
+from physdreamer.results.curves import learning_curves
+from physdreamer.results.plots import reward_boxplot, trajectories
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.runs.evaluate import run_evaluation
