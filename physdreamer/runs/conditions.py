@@ -40,20 +40,48 @@ def run_agent(folder: Path) -> tuple[DictConfig, nn.Module]:
     return cfg, trained_agent(agent_cfg, checkpoint)
 
 
+#: the eval settings that change what an evaluation measures (beside the perturbation)
+PROTOCOL_KEYS = ("lake", "episodes", "warmup", "max_steps")
+
+
 def evaluation_settings(
-    perturbation: DictConfig, eval_cfg: DictConfig, seed: int
+    perturbation: DictConfig, eval_cfg: DictConfig, seed: int, baseline: DictConfig | None = None
 ) -> dict[str, Any]:
     """What an ``eval/eval_<condition>`` evaluation ran with (its ``.settings.yaml``): the
-    condition's name, the perturbation, the eval protocol (less its list of conditions) and
-    the seed."""
+    condition, the perturbation, the eval protocol (less its list of conditions) and the seed.
+    The condition names the perturbation (:func:`physdreamer.config.condition_name`) and, on
+    another lake than ``baseline``'s (the run's config), the lake: ``nominal@lake=held_out``."""
     protocol = OmegaConf.to_container(eval_cfg, resolve=True)
     protocol.pop("conditions", None)
+    name = condition_name(perturbation)
+    lake = OmegaConf.select(baseline, "eval.lake") if baseline is not None else None
+    if lake is not None and eval_cfg.lake != lake:
+        name = f"{name}@lake={eval_cfg.lake}"
     return {
-        "condition": condition_name(perturbation),
+        "condition": name,
         "perturbation": OmegaConf.to_container(perturbation, resolve=True),
         "eval": protocol,
         "seed": int(seed),
     }
+
+
+def check_not_replacing(run: Run, settings: dict[str, Any]) -> None:
+    """Refuse (SystemExit, one line) to write an evaluation over one of the same condition
+    measured otherwise (other episodes, warm-up, max steps or seed): name both settings."""
+    saved_path = run.evals / f"eval_{settings['condition']}{SETTINGS_SUFFIX}"
+    if not saved_path.is_file():
+        return
+    saved = OmegaConf.to_container(OmegaConf.load(saved_path))
+    ours = {**{k: settings["eval"].get(k) for k in PROTOCOL_KEYS}, "seed": settings["seed"]}
+    theirs = {**{k: saved.get("eval", {}).get(k) for k in PROTOCOL_KEYS}, "seed": saved.get("seed")}
+    differ = [k for k in ours if ours[k] != theirs[k]]
+    if differ:
+        raise SystemExit(
+            f"eval error: {saved_path.parent}/eval_{settings['condition']}.* was measured with "
+            f"{', '.join(f'{k}={theirs[k]}' for k in differ)}; this evaluation has "
+            f"{', '.join(f'{k}={ours[k]}' for k in differ)}. Evaluate with its settings, or "
+            f"remove those files first"
+        )
 
 
 def evaluation_done(run: Run, settings: dict[str, Any]) -> bool:
@@ -79,10 +107,13 @@ def evaluate_condition(
     """``agent`` under ``perturbation`` on ``run_cfg``'s robot with the ``eval_cfg`` protocol:
     ``eval/eval_<condition>.npz`` (per step), its settings (``.settings.yaml``, what
     ``mode=report`` reads the condition and warm-up from), plots, and last the JSON summary;
-    ``<condition>`` is :func:`physdreamer.config.condition_name` of the perturbation."""
+    ``<condition>`` names the perturbation and a lake other than ``run_cfg``'s
+    (:func:`evaluation_settings`); one measured otherwise is not replaced
+    (:func:`check_not_replacing`)."""
     import envs
 
-    settings = evaluation_settings(perturbation, eval_cfg, seed)
+    settings = evaluation_settings(perturbation, eval_cfg, seed, baseline=run_cfg)
+    check_not_replacing(run, settings)
     tag = f"eval_{settings['condition']}"
     summary = run.evals / f"{tag}.json"
     summary.unlink(missing_ok=True)  # present only once this evaluation is complete

@@ -19,11 +19,23 @@ from physdreamer.runs.transfer import transfer
 def evaluate_run(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     """``mode=eval run_dir=...``: the run's agent under this command's ``perturbation`` (any
     option, any value overridden) and ``eval`` settings, written into the run folder by
-    :func:`evaluate_condition`; an evaluation already there is done again. A transfer run
+    :func:`evaluate_condition`, seeded as the run unless ``seed=`` is given; an evaluation
+    with the same settings already there is done again, one on another lake is kept beside it
+    (``eval_<condition>@lake=<lake>``), and one measured otherwise is refused. A transfer run
     is evaluated with the agent it trained (:func:`physdreamer.runs.conditions.run_agent`)."""
     run = Run(cfg.run_dir)
     run_cfg, agent = run_agent(run.root)
-    return evaluate_condition(run_cfg, agent, run, cfg.perturbation, cfg.eval, cfg.seed)
+    seed = cfg.seed if _on_command_line("seed") else run_cfg.seed
+    return evaluate_condition(run_cfg, agent, run, cfg.perturbation, cfg.eval, seed)
+
+
+def _on_command_line(key: str) -> bool:
+    """Whether this launch's command line sets ``key``."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return True
+    return any(o.split("=", 1)[0].lstrip("+~") == key for o in HydraConfig.get().overrides.task)
 
 
 def train_and_evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
