@@ -66,12 +66,21 @@ def test_resume_of_a_missing_folder_fails_naming_it(tmp_path: Path):
         _ = node.dir
 
 
-def test_replay_without_checkpoint_is_refused_and_kept(tmp_path: Path):
+def test_replay_whose_checkpoint_is_gone_is_refused_and_kept(tmp_path: Path):
     data = orphan_replay(tmp_path)
+    (tmp_path / "checkpoint.pt.prev").write_bytes(b"a checkpoint was completed here")
     with pytest.raises(FileNotFoundError, match="no checkpoint.pt.*resume_fresh=true"):
         train(compose_cfg(*FAST, "train.plots=false"), tmp_path)
     assert data.is_file(), "the replay was deleted"
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_replay_of_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path: Path):
+    data = orphan_replay(tmp_path)
+    (tmp_path / ".checkpoint.pt.k1ll3d.tmp").write_bytes(b"half a checkpoint")
+    train(compose_cfg(*FAST, "train.plots=false"), tmp_path)
+    assert not data.exists()
+    assert read_checkpoint(tmp_path / "checkpoint.pt")["counters"]["env_steps"] == 500
 
 
 def test_resume_fresh_discards_the_replay_and_metrics_and_trains(tmp_path: Path):

@@ -34,15 +34,21 @@ def check_free_space(run: Run, reserve_mb: int) -> None:
 
 
 def discard_orphan_replay(run: Run, fresh: bool) -> None:
-    """A replay with data but no checkpoint (deleted, or the run died before its first one)
-    cannot be resumed: refuse, keeping it, unless ``fresh`` (``resume_fresh=true``) says to
-    delete it (the metrics restart too: there are no checkpointed rows to keep)."""
-    if not fresh:
+    """A replay with data but no checkpoint. If no checkpoint was ever completed in the folder
+    (no ``checkpoint.pt.prev`` either: the run died before or while writing its first one, as
+    a preempted job can), nothing protected it: it is discarded and the run starts again, so a
+    requeued job goes on by itself. A checkpoint that existed and is gone (its ``.prev`` is
+    there) is refused, the replay kept, unless ``fresh`` (``resume_fresh=true``) says to discard
+    it (the metrics restart too: there are no checkpointed rows to keep)."""
+    ever = run.checkpoint.with_name(run.checkpoint.name + ".prev").exists()
+    if ever and not fresh:
         raise FileNotFoundError(
-            f"{run.root} has a replay but no checkpoint.pt (deleted, or the run died before its "
-            f"first checkpoint), so it cannot be resumed; the replay was left untouched. Restore "
-            f"checkpoint.pt, or rerun with resume_fresh=true to discard {run.replay} and the "
-            f"metrics and train afresh in this folder, or start a new run folder"
+            f"{run.root} has a replay but no checkpoint.pt, although it had one "
+            f"({run.checkpoint.name}.prev is there), so it cannot be resumed; the replay was left "
+            f"untouched. Restore checkpoint.pt (e.g. from its .prev), or rerun with "
+            f"resume_fresh=true to discard {run.replay} and the metrics and train afresh in this "
+            f"folder, or start a new run folder"
         )
-    print(f"[physdreamer] resume_fresh: discarding {run.replay} and the metrics, training afresh")
+    why = "resume_fresh" if ever else "no checkpoint was ever completed here"
+    print(f"[physdreamer] {why}: discarding {run.replay} and the metrics, training afresh")
     shutil.rmtree(run.replay)
