@@ -25,7 +25,7 @@ from physdreamer.runs.collection import RECURRENT_KEYS, collection_metrics, make
 from physdreamer.runs.console import training_summary
 from physdreamer.runs.diagnostics import Coverage, PhaseTimer
 from physdreamer.runs.evaluate import run_evaluation
-from physdreamer.runs.metrics import MetricsLogger
+from physdreamer.runs.metrics import MetricsLogger, evaluation_figures
 from physdreamer.runs.replay import make_replay, reopen_replay, sample_slices, save_replay
 from physdreamer.runs.run import Run, check_free_space, discard_orphan_replay
 from physdreamer.runs.runtime import GracefulStop, progress, seed_everything, torch_threads
@@ -183,6 +183,9 @@ class Training:
         self.counters["eval_updates"] = self.learner.num_updates
         wall = self.wall()
         self.log(self.last_eval | wall | self.timer.metrics(wall["time/wall_s"]))
+        if self.logger.logs_images:  # wandb / TensorBoard: the evaluation's figures
+            figures = evaluation_figures(self.run.root, tag)
+            self.logger.log_images(figures, self.counters["env_steps"])
         bar.write(
             f"[physdreamer] {self.counters['env_steps']} env steps, "
             f"{self.learner.num_updates} updates: "
