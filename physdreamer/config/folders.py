@@ -77,8 +77,9 @@ def with_groups(cfg: DictConfig, **groups: DictConfig) -> DictConfig:
     return out
 
 
-#: the project's config folder (launch.py's ``config_path``)
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+#: the configs (launch.py's ``config_path``), inside the package: in a clone
+#: ``physdreamer/conf`` links ``conf/``
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 _SCHEMAS = {"perturbation": PerturbationConf, "robot": RobotConf, "dynamics": DynamicsConf}
 
 
