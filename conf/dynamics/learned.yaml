@@ -1,8 +1,8 @@
 # A dynamics RSSM learned online, on its own slower schedule (paper §3).
 name: learned
 checkpoint: null
-train_every: 10    # world-model updates between two dynamics sessions
-train_steps: 50    # dynamics updates per session
+train_every: 10    # world-model updates between two dynamics training blocks
+train_steps: 50    # dynamics updates per block
 lr: 2.0e-4
 overshoot: 0       # steps of open-loop prior rollout the x reconstruction also trains on (0: none)
 model:

@@ -76,8 +76,8 @@ class AgentConf:
 class DynamicsConf:
     name: str = MISSING
     checkpoint: str | None = MISSING  # each option sets it (null, or ??? for frozen)
-    train_every: int = 0  # learned only: world-model updates between dynamics sessions
-    train_steps: int = 0  # learned only: dynamics updates per session
+    train_every: int = 0  # learned only: world-model updates between dynamics training blocks
+    train_steps: int = 0  # learned only: dynamics updates per block
     overshoot: int = 0  # learned only: steps of open-loop prior rollout x is also decoded along
     lr: float = 0.0
     model: Any = MISSING
