@@ -288,3 +288,20 @@ def test_pretraining_action_noise_jitters_the_controller_but_not_the_test_sequen
         for n in (0.0, 0.2)
     )
     assert torch.equal(clean["action"], noisy["action"])
+
+
+def test_held_pretraining_data_is_piecewise_constant_random_actions(tmp_path):
+    """``pretrain.policy=held``: task-agnostic excitation, every 25-step segment one uniform
+    random action held (no step of the controller)."""
+    from physdreamer.runs.pretrain import collect as collect_pretraining
+
+    cfg = compose_cfg("experiment=smoke", "dynamics=learned", "progress=false",
+                      "pretrain.policy=held")
+    actions = collect_pretraining(cfg, tmp_path / "held", 500, 2, 50)[:500]["action"]
+    changes = (actions.diff(dim=0).abs().sum(-1) > 0).nonzero().squeeze(-1) + 1
+    assert set(changes.tolist()) <= set(range(25, 500, 25))  # changes only at segment starts
+    assert len(changes) >= 15  # and nearly every segment draws a new action
+    scripted = compose_cfg("experiment=smoke", "dynamics=learned", "progress=false",
+                           "pretrain.policy=scripted")
+    controller = collect_pretraining(scripted, tmp_path / "scripted", 500, 2, 50)[:500]["action"]
+    assert not torch.allclose(actions, controller)

@@ -180,7 +180,7 @@ def validate(cfg: DictConfig) -> None:
     if cfg.device not in ("auto", "cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for key, choices in (
-        ("pretrain.policy", ("scripted", "mixed", "noisy", "random")),
+        ("pretrain.policy", ("scripted", "mixed", "noisy", "random", "held")),
         ("train.prefill_policy", ("random", "mixed")),
         ("eval.lake", ("evaluation", "random", "held_out")),
     ):

@@ -44,6 +44,8 @@ POLICIES = {
     ),
     "noisy": lambda robot, seed, noise: scripted_policy(robot, action_noise=0.3, seed=seed),
     "random": lambda robot, seed, noise: None,
+    # task-agnostic excitation: every 25-step segment a held uniform random action
+    "held": lambda robot, seed, noise: scripted_policy(robot, random_segments=1.0, seed=seed),
 }
 
 
