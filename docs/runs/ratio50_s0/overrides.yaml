@@ -1,0 +1,7 @@
+- seed=0
+- threads=1
+- progress=false
+- train.prefill_policy=random
+- train.prefill_hold=25
+- train.env_steps=60000
+- train.updates_per_episode=50

@@ -1,0 +1,6 @@
+- seed=0
+- threads=1
+- progress=false
+- train.prefill_policy=random
+- train.prefill_hold=25
+- train.env_steps=40000
