@@ -18,7 +18,10 @@ def test_tensorboard_gets_scalars_and_figures(tmp_path: Path):
     assert (run / "metrics.csv").is_file()
     events = EventAccumulator(str(run / "tb"), size_guidance={"images": 0}).Reload()
     assert "eval/reward_distance_mean" in events.Tags()["scalars"]
-    assert "figures/eval_trajectories" in events.Tags()["images"]
+    images = events.Tags()["images"]
+    assert "figures/eval_trajectories" in images
+    # the run's closing figures, drawn before the logger closes
+    assert {"figures/learning_curves", "figures/proprio_prediction"} <= set(images)
 
 
 def test_wandb_offline_run_is_finished_with_figures(tmp_path: Path):

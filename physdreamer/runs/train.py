@@ -62,14 +62,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         run.checkpoint()
     run.checkpoint()
     stop.restore()
+    if cfg.train.plots and not stop.requested:  # drawn before the logger closes: they go to it
+        run.log_figures(final_plots(cfg, run.agent, run.replay, run.run))
     run.close()
     bar.close()
     stop.exit_if_requested(
         f"{run.counters['env_steps']} env steps, {run.learner.num_updates} updates "
         f"({run.counters['updates_owed']} owed); continue with resume={run.run.root}"
     )
-    if cfg.train.plots:
-        final_plots(cfg, run.agent, run.replay, run.run)
     print(training_summary(run.run), flush=True)
     return run.last_eval
 
@@ -184,8 +184,7 @@ class Training:
         wall = self.wall()
         self.log(self.last_eval | wall | self.timer.metrics(wall["time/wall_s"]))
         if self.logger.logs_images:  # wandb / TensorBoard: the evaluation's figures
-            figures = evaluation_figures(self.run.root, tag)
-            self.logger.log_images(figures, self.counters["env_steps"])
+            self.log_figures(evaluation_figures(self.run.root, tag))
         bar.write(
             f"[physdreamer] {self.counters['env_steps']} env steps, "
             f"{self.learner.num_updates} updates: "
@@ -246,6 +245,10 @@ class Training:
             "r_vel": self.last_eval.get("eval/reward_velocity_mean", nan),
         }
 
+    def log_figures(self, figures: dict[str, Path]) -> None:
+        """PNG figures ``{name: path}`` to wandb / TensorBoard at the current env step."""
+        self.logger.log_images(figures, self.counters["env_steps"])
+
     def close(self) -> None:
         if self.collector is not None:
             self.collector.shutdown()
@@ -291,11 +294,13 @@ def training_finished(cfg: DictConfig, run_dir: str | Path) -> bool:
     )
 
 
-def final_plots(cfg: DictConfig, agent, replay, run: Run) -> None:
+def final_plots(cfg: DictConfig, agent, replay, run: Run) -> dict[str, Path]:
     """``plots/learning_curves.png`` and, for a slot over slices of 10 steps or more,
-    ``plots/proprio_prediction.png`` (Fig. 2 on a replayed slice)."""
+    ``plots/proprio_prediction.png`` (Fig. 2 on a replayed slice); returns ``{name: path}``."""
+    figures = {}
     if run.metrics.exists():
-        learning_curves(run.metrics, run.plots / "learning_curves.png")
+        figures["learning_curves"] = run.plots / "learning_curves.png"
+        learning_curves(run.metrics, figures["learning_curves"])
     if agent.dynamics is not None and cfg.train.seq_len >= 10:
         observed = min(5, cfg.train.seq_len // 2)
         batch = sample_slices(replay)
@@ -303,10 +308,12 @@ def final_plots(cfg: DictConfig, agent, replay, run: Run) -> None:
             predicted, truth = agent.predict_proprio(
                 batch, observed=observed, horizon=cfg.train.seq_len - observed
             )
+        figures["proprio_prediction"] = run.plots / "proprio_prediction.png"
         proprio_prediction(
             batch["proprio"][0, :observed].numpy(),
             predicted[0].numpy(),
             truth[0].numpy(),
-            run.plots / "proprio_prediction.png",
+            figures["proprio_prediction"],
             slot=cfg.dynamics.name,
         )
+    return figures
