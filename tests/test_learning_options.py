@@ -339,22 +339,3 @@ def test_decode_stride_reconstructs_every_kth_step_from_a_random_phase(sim_batch
     assert decoder.abs().sum() > 0 and encoder.abs().sum() > 0
     with pytest.raises(ValueError, match="decode_stride"):
         make_agent("physdreamer", "analytic", decode_stride=0).losses()
-
-
-def test_a_scaled_bounded_mean_keeps_its_gradient_where_tanh_saturates():
-    torch.manual_seed(0)
-    feature = torch.randn(8, 6)
-    grads = {}
-    for mean in ("tanh", "scaled"):
-        actor = BoundedNormalActor(6, 2, layers=1, units=8, mean=mean)
-        with torch.no_grad():  # a mean driven far past the bound, as a saturated actor's is
-            actor.net[-1].bias.copy_(torch.tensor([6.0, -6.0, 0.0, 0.0]))
-        mode = actor.mode(feature)
-        assert mode.abs().max() <= 1.0
-        torch.testing.assert_close(mode[:, 0], torch.ones(8), atol=1e-3, rtol=0)
-        mode[:, 0].sum().backward()
-        grads[mean] = actor.net[-1].bias.grad[0].item()
-    assert abs(grads["tanh"]) < 1e-3 * abs(grads["scaled"])
-    assert grads["scaled"] > 0
-    with pytest.raises(ValueError, match="actor_mean"):
-        BoundedNormalActor(6, 2, mean="clip")

@@ -24,7 +24,6 @@ model:
   actor_units: 128
   actor: bounded_normal         # tanh_normal (v1) | bounded_normal (DreamerV3)
   init_std: 5.0                 # tanh_normal only
-  actor_mean: tanh              # bounded_normal only: tanh (DreamerV3) | scaled (m / sg(max(1, |m|)): no saturation)
   reward_head: twohot           # mse (v1 unit Gaussian) | symlog | twohot
   value_head: twohot
   free_nats_env: 1.0

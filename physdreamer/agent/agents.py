@@ -70,7 +70,6 @@ class _Agent(nn.Module):
         actor_units: int = 400,
         actor: str = "tanh_normal",
         init_std: float = 5.0,
-        actor_mean: str = "tanh",
         reward_head: str = "mse",
         value_head: str = "mse",
         free_nats_env: float = 3.0,
@@ -127,9 +126,7 @@ class _Agent(nn.Module):
         )
         # behaviour: the actor and the value (with its slow copy) on the world model's feature
         feature = self.world_model.feature_dim
-        self.actor = make_actor(
-            actor, feature, action_dim, actor_layers, actor_units, init_std, actor_mean
-        )
+        self.actor = make_actor(actor, feature, action_dim, actor_layers, actor_units, init_std)
         self.value = make_head(value_head, feature, value_layers, value_units)
         self.slow_value = None
         if slow_value_rate > 0:

@@ -195,10 +195,7 @@ class BoundedNormalActor(_GaussianActor):
 
     A sample is not squashed: it is divided by ``stop_grad(max(1, |a|))``, so it lies in
     ``[-1, 1]`` while its gradient keeps the unsquashed slope (DreamerV3 scales the RSSM's
-    action input this way); the mode is the mean. ``mean``: "tanh" (DreamerV3's ``tanh(m)``,
-    whose gradient vanishes once ``|m|`` is a few units: a mean driven to a bound stays
-    there) or "scaled" (``m / stop_grad(max(1, |m|))``, the sample's scaling: the same values
-    in ``[-1, 1]``, with a gradient that decays as ``1 / |m|`` only).
+    action input this way); the mode is ``tanh(m)``.
     """
 
     def __init__(
@@ -209,14 +206,10 @@ class BoundedNormalActor(_GaussianActor):
         units: int = 400,
         min_std: float = 0.1,
         max_std: float = 1.0,
-        mean: str = "tanh",
     ) -> None:
         super().__init__()
         if not 0 < min_std < max_std:
             raise ValueError(f"need 0 < min_std < max_std, got {min_std}, {max_std}")
-        if mean not in ACTOR_MEANS:
-            raise ValueError(f"actor_mean must be one of {list(ACTOR_MEANS)}, got {mean!r}")
-        self.scaled_mean = mean == "scaled"
         self.net = mlp(feature_dim, 2 * action_dim, layers, units)
         with torch.no_grad():
             self.net[-1].weight.mul_(0.01)
@@ -227,8 +220,6 @@ class BoundedNormalActor(_GaussianActor):
         """``(mean, std)``, each ``[*B, A]``."""
         mean, std = self.net(feature).chunk(2, dim=-1)
         std = (self.max_std - self.min_std) * torch.sigmoid(std + 2.0) + self.min_std
-        if self.scaled_mean:
-            return mean / mean.detach().abs().clamp_min(1.0), std
         return torch.tanh(mean), std
 
     def _draw(
@@ -240,26 +231,20 @@ class BoundedNormalActor(_GaussianActor):
         return action, (std.log() + _NORMAL_ENTROPY).sum(-1)
 
     def mode(self, feature: torch.Tensor) -> torch.Tensor:
-        """Deterministic action, the mean ``[*B, A]``."""
+        """Deterministic action ``tanh(m)`` ``[*B, A]``."""
         return self(feature)[0]
 
 
 _NORMAL_ENTROPY = 0.5 * math.log(2 * math.pi * math.e)
 ACTORS = ("tanh_normal", "bounded_normal")
-#: how the bounded normal's mean is kept in [-1, 1] (:class:`BoundedNormalActor`)
-ACTOR_MEANS = ("tanh", "scaled")
 
 
 def make_actor(
-    kind: str, feature_dim: int, action_dim: int, layers: int, units: int, init_std: float,
-    mean: str = "tanh",
+    kind: str, feature_dim: int, action_dim: int, layers: int, units: int, init_std: float
 ) -> TanhNormalActor | BoundedNormalActor:
-    """The actor ``kind`` (one of :data:`ACTORS`); ``init_std`` is the tanh-normal's only,
-    ``mean`` (:data:`ACTOR_MEANS`) the bounded normal's only."""
+    """The actor ``kind`` (one of :data:`ACTORS`); ``init_std`` is the tanh-normal's only."""
     if kind == "tanh_normal":
-        if mean != "tanh":
-            raise ValueError(f"actor_mean={mean!r} is a bounded_normal option (tanh_normal: tanh)")
         return TanhNormalActor(feature_dim, action_dim, layers, units, init_std)
     if kind == "bounded_normal":
-        return BoundedNormalActor(feature_dim, action_dim, layers, units, mean=mean)
+        return BoundedNormalActor(feature_dim, action_dim, layers, units)
     raise ValueError(f"actor must be one of {list(ACTORS)}, got {kind!r}")
