@@ -29,9 +29,11 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from physdreamer.results.folders import read_metrics  # noqa: E402
+from physdreamer.runs.console import COMPETENT, competence  # noqa: E402
 
 R_DIST, R_VEL = "eval/reward_distance_mean", "eval/reward_velocity_mean"
-BAR = dict(r_distance=2.0, r_velocity=0.8, keep_distance=1.5, keep_velocity=0.7)
+#: the bar an evaluation meets (r_distance, r_velocity): ``physdreamer.runs.console``'s
+BAR = dict(zip((R_DIST, R_VEL), COMPETENT, strict=True))
 
 
 def pretrain_wall_s(run: Path) -> float:
@@ -60,21 +62,8 @@ def evaluations(run: Path) -> list[dict[str, float]]:
                 known = saved.exists() and config.exists()
                 wall = saved.stat().st_mtime - config.stat().st_mtime if known else float("nan")
             out.append(dict(step=step, updates=updates, wall_s=before + wall,
-                            r_distance=values[R_DIST], r_velocity=values[R_VEL]))
+                            **{R_DIST: values[R_DIST], R_VEL: values[R_VEL]}))
     return out
-
-
-def competence(evals: list[dict[str, float]]) -> dict[str, float] | None:
-    """The first evaluation meeting the bar that every later one keeps, or None."""
-    for i, e in enumerate(evals):
-        if e["r_distance"] >= BAR["r_distance"] and e["r_velocity"] >= BAR["r_velocity"]:
-            later = evals[i + 1 :]
-            if all(
-                x["r_distance"] >= BAR["keep_distance"] and x["r_velocity"] >= BAR["keep_velocity"]
-                for x in later
-            ):
-                return e
-    return None
 
 
 def launch(runs: list[tuple[str, str, int, Path]], parallel: int) -> None:
@@ -120,7 +109,7 @@ def table(runs: list[Path]) -> str:
             if hit else f"not reached by {last['wall_s'] / 60:.0f} min | - | - | - "
         )
         lines.append(
-            f"| {run.name} | {reached} | {last['r_distance']:.3f} | {last['r_velocity']:.3f} "
+            f"| {run.name} | {reached} | {last[R_DIST]:.3f} | {last[R_VEL]:.3f} "
             f"| {last['wall_s'] / 60:.1f} / {last['step']} / {last['updates']} |"
         )
     return "\n".join(lines)
@@ -128,7 +117,7 @@ def table(runs: list[Path]) -> str:
 
 #: the learning-run curves' lowest y values (r_distance, r_velocity): lower ones are clipped
 #: at the edge and marked (a triangle), as the figure's note says
-PLOT_FLOOR = dict(r_distance=-5.0, r_velocity=-0.5)
+PLOT_FLOOR = {R_DIST: -5.0, R_VEL: -0.5}
 
 
 def run_label(run: Path, labels: dict[str, str]) -> str:
@@ -162,7 +151,7 @@ def plot(runs: list[Path], path: Path, labels: dict[str, str] | None = None) -> 
         evals = evaluations(run)
         minutes = np.array([e["wall_s"] / 60 for e in evals])
         color = f"C{i % 10}"
-        for ax, key in zip(axes, ("r_distance", "r_velocity"), strict=True):
+        for ax, key in zip(axes, (R_DIST, R_VEL), strict=True):
             values = np.array([e[key] for e in evals])
             low = values < PLOT_FLOOR[key]
             clipped |= bool(low.any())
@@ -170,15 +159,15 @@ def plot(runs: list[Path], path: Path, labels: dict[str, str] | None = None) -> 
                     label=run_label(run, labels))
             ax.plot(minutes[low], np.full(low.sum(), PLOT_FLOOR[key]), "v", color=color, ms=8)
     bars = []
-    for ax, key, source in zip(axes, ("r_distance", "r_velocity"), (R_DIST, R_VEL), strict=True):
+    for ax, key in zip(axes, (R_DIST, R_VEL), strict=True):
         bars.append(ax.axhline(BAR[key], color="k", ls="--", lw=1.2,
                                label=f"competence bar ({BAR[key]})"))
-        ax.set(xlabel="wall time (min, 2-core CPU)", ylabel=metric(source).axis,
-               title=f"evaluation {metric(source).name}")
+        ax.set(xlabel="wall time (min, 2-core CPU)", ylabel=metric(key).axis,
+               title=f"evaluation {metric(key).name}")
         ax.set_ylim(PLOT_FLOOR[key] - 0.05 * (3 - PLOT_FLOOR[key]), None)
     axes[1].legend(loc="lower right")
     axes[0].legend(handles=bars[:1], loc="lower right")  # the runs' colours: on the right
-    note = f"; ▼: below {PLOT_FLOOR['r_distance']} / {PLOT_FLOOR['r_velocity']}, drawn at it" \
+    note = f"; ▼: below {PLOT_FLOOR[R_DIST]} / {PLOT_FLOOR[R_VEL]}, drawn at it" \
         if clipped else ""
     fig.suptitle(f"Learning runs: evaluation on the evaluation lake against wall time{note}")
     path.parent.mkdir(parents=True, exist_ok=True)
