@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
+from physdreamer.results.folders import read_metrics
 from physdreamer.runs.run import Run
 
 #: competence: an evaluation at least this good (r_distance, r_velocity) ...
@@ -19,12 +19,11 @@ def evaluations(metrics: Path) -> list[dict[str, float]]:
     """The training evaluations of ``metrics.csv`` in step order: ``step``, ``updates``, the
     mean rewards and ``wall_s`` (the training wall time at that evaluation, when logged)."""
     rows: dict[int, dict[str, float]] = {}
-    with open(metrics, newline="") as file:
-        for row in csv.DictReader(file):
-            name, step = row["name"], int(row["step"])
-            if name in (_DISTANCE, _VELOCITY, "time/wall_s"):
-                entry = rows.setdefault(step, {"step": step, "updates": int(row["updates"])})
-                entry[name] = float(row["value"])
+    for row in read_metrics(metrics):
+        if row["name"] in (_DISTANCE, _VELOCITY, "time/wall_s"):
+            step = row["step"]
+            entry = rows.setdefault(step, {"step": step, "updates": row["updates"]})
+            entry[row["name"]] = row["value"]
     return [rows[s] for s in sorted(rows) if _DISTANCE in rows[s] and _VELOCITY in rows[s]]
 
 
