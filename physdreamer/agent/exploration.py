@@ -68,9 +68,11 @@ class Disagreement(nn.Module):
     ) -> None:
         super().__init__()
         if scale <= 0:
-            raise ValueError(f"explore.scale must be > 0, got {scale}")
+            raise ValueError(f"agent.model.explore_scale must be > 0 for the bonus, got {scale}")
         if anneal_updates < 0:
-            raise ValueError(f"explore.anneal_updates must be >= 0, got {anneal_updates}")
+            raise ValueError(
+                f"agent.model.explore_anneal_updates must be >= 0, got {anneal_updates}"
+            )
         self.ensemble = Ensemble(feature_dim + action_dim, target_dim, members, layers, units)
         self.scale, self.anneal_updates, self.rate = scale, anneal_updates, rate
         self.register_buffer("steps", torch.zeros((), dtype=torch.long))
