@@ -135,3 +135,23 @@ def test_a_transfer_draws_its_starts_as_its_own_config_says_on_the_source_archit
     assert target.agent.model.env_deter == 64 and target.robot.name == "husky"
     uniform = compose_cfg("robot=husky", "agent.model.start_temperature=null")
     assert target_config(uniform, source).agent.model.start_temperature is None
+
+
+@pytest.mark.parametrize("value_gradient", [True, False])
+def test_without_the_value_gradient_the_actor_gradient_ignores_the_critic(sim_batch, value_gradient):
+    """The lambda-return is linear in the values: with them detached (``value_gradient=False``,
+    no return scale) the actor's gradient is the rewards' alone, the same for any critic."""
+    agent = make_agent("physdreamer", "analytic", value_gradient=value_gradient)
+    _, actor_loss, _ = agent.losses()
+    latents = agent.world_model.observe(sim_batch(batch=2, length=6)).detach()
+
+    def actor_grad() -> torch.Tensor:
+        torch.manual_seed(0)  # the same action noise in both imaginations
+        loss = actor_loss(latents)[0]["loss_actor"]
+        return torch.cat([g.flatten() for g in torch.autograd.grad(loss, agent.actor.parameters())])
+
+    before = actor_grad()
+    with torch.no_grad():
+        for p in agent.value.parameters():
+            p.add_(torch.randn_like(p))
+    assert torch.equal(before, actor_grad()) != value_gradient

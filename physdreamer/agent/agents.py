@@ -43,7 +43,9 @@ class _Agent(nn.Module):
     :class:`~physdreamer.agent.models.BoundedNormalActor`,
     :class:`~physdreamer.agent.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
     ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
-    the value that supplies the lambda-return targets (0: none, v1). ``explore_scale``: the
+    the value that supplies the lambda-return targets (0: none, v1). ``value_gradient``: whether
+    the actor's gradient also flows through the critic's values in its return (v1: yes; see
+    :class:`~physdreamer.agent.losses.ActorLoss`). ``explore_scale``: the
     weight of Plan2Explore's ensemble-disagreement bonus in the imagined reward
     (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none), annealed to 0 over
     ``explore_anneal_updates`` updates (0: constant). The constructor builds, in
@@ -94,6 +96,7 @@ class _Agent(nn.Module):
         entropy_scale: float = 0.0,
         return_norm: bool = False,
         slow_value_rate: float = 0.0,
+        value_gradient: bool = True,
         x_hat_timing: str = "previous",
         explore_noise: float = 0.3,
         explore_scale: float = 0.0,
@@ -146,6 +149,7 @@ class _Agent(nn.Module):
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
+        self.value_gradient = value_gradient
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -175,6 +179,7 @@ class _Agent(nn.Module):
                 slow_value=self.slow_value,
                 return_scale=self.return_scale,
                 bonus=self.explore,
+                value_gradient=self.value_gradient,
             ),
             ValueLoss(self.value),
         )

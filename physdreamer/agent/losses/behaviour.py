@@ -30,7 +30,10 @@ class ActorLoss(LossModule):
     latents ``s_1..s_H``, reward and value are the heads' means on them, ``R``
     (:func:`lambda_return`) covers ``s_1..s_{H-1}`` bootstrapped with ``v(s_H)``, and ``discount
     = gamma^t``. ``slow_value`` (an EMA copy of the value, DreamerV2's slow target), if given,
-    supplies the values in ``R``. ``return_scale`` (a :class:`PercentileScale`), if given,
+    supplies the values in ``R``. ``value_gradient=False`` keeps those values' level in ``R`` but
+    no gradient through them: the actor's pathwise gradient then flows through the imagined
+    rewards only, not through the critic's slope at imagined states it was never fitted around
+    (docs/experiments/value-gradient.md). ``return_scale`` (a :class:`PercentileScale`), if given,
     divides ``R`` by DreamerV3's ``max(1, P95 - P5)``. ``bonus`` (a :class:`Disagreement`), if
     given, adds its novelty bonus of each imagined transition (from ``s_i`` with the action
     taken there) to the reward of ``s_i``. The world model (dynamics slot included)
@@ -70,6 +73,7 @@ class ActorLoss(LossModule):
         slow_value: MSEHead | None = None,
         return_scale: PercentileScale | None = None,
         bonus: Disagreement | None = None,
+        value_gradient: bool = True,
     ) -> None:
         super().__init__()
         if start_temperature is not None and (imagine_subsample is None or start_temperature <= 0):
@@ -86,6 +90,7 @@ class ActorLoss(LossModule):
         self.__dict__["bonus"] = bonus  # trained by its own loss (DisagreementLoss)
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.entropy_scale = imagine_subsample, entropy_scale
+        self.value_gradient = value_gradient
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -121,6 +126,8 @@ class ActorLoss(LossModule):
             value = self.value.predict(raw_value)
         else:
             value = self.slow_value.predict(self.slow_value(feature))
+        if not self.value_gradient:
+            value = value.detach()
         returns = lambda_return(reward, value[:, :-1], value[:, -1], self.gamma, self.lmbda)
         steps = returns.shape[1]
         discount = self.gamma ** torch.arange(steps, device=returns.device, dtype=returns.dtype)
