@@ -138,7 +138,9 @@ def test_a_transfer_draws_its_starts_as_its_own_config_says_on_the_source_archit
 
 
 @pytest.mark.parametrize("value_gradient", [True, False])
-def test_without_the_value_gradient_the_actor_gradient_ignores_the_critic(sim_batch, value_gradient):
+def test_without_the_value_gradient_the_actor_gradient_ignores_the_critic(
+    sim_batch, value_gradient
+):
     """The lambda-return is linear in the values: with them detached (``value_gradient=False``,
     no return scale) the actor's gradient is the rewards' alone, the same for any critic."""
     agent = make_agent("physdreamer", "analytic", value_gradient=value_gradient)
