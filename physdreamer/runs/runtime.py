@@ -17,16 +17,29 @@ import torch
 from tqdm.auto import tqdm
 
 
+def submitit_signal() -> int | None:
+    """The signal on which submitit requeues this job (its scheduler's time-limit and
+    preemption warning: ``SUBMITIT_PREEMPT_SIGNAL``, USR2 unless set) when this process is a
+    submitit job (``SUBMITIT_EXECUTOR`` set), else None."""
+    if not os.environ.get("SUBMITIT_EXECUTOR"):
+        return None
+    return getattr(signal, "SIG" + os.environ.get("SUBMITIT_PREEMPT_SIGNAL", "USR2"))
+
+
 class GracefulStop:
-    """SIGTERM/SIGINT turned into a flag (``requested``), so a loop can checkpoint and exit;
-    ``install()``/``restore()`` or a context manager.
+    """SIGTERM/SIGINT (and, in a submitit job, its requeue signal) turned into a flag
+    (``requested``), so a loop can checkpoint and exit; ``install()``/``restore()`` or a
+    context manager.
 
     A SIGINT while stopping restores the default behaviour (a hard interrupt: a second Ctrl-C).
-    A repeated SIGTERM is ignored: the same stop often arrives twice, from a parent and through
-    the process group (``timeout ... make run``), and a scheduler that will not wait sends
-    SIGKILL. After checkpointing, :meth:`exit_if_requested` exits with ``128 + signal`` (143
-    for SIGTERM), the shell's convention, so a scheduler can tell a stopped run from a finished
-    one."""
+    A repeated SIGTERM (or requeue signal) is ignored: the same stop often arrives twice, from a
+    parent and through the process group (``timeout ... make run``), and a scheduler that will
+    not wait sends SIGKILL. After checkpointing, :meth:`exit_if_requested` exits with ``128 +
+    signal`` (143 for SIGTERM), the shell's convention, so a scheduler can tell a stopped run
+    from a finished one. On submitit's requeue signal it hands over instead, after the
+    checkpoint, to submitit's own handler, which requeues the job (the same folder: it resumes)
+    and exits.
+    """
 
     def __init__(self) -> None:
         self.requested = False
@@ -35,7 +48,7 @@ class GracefulStop:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.requested:
-            if signum == signal.SIGTERM:
+            if signum in (signal.SIGTERM, submitit_signal()):
                 return  # the same stop delivered again: still checkpointing
             signal.signal(signum, self._previous.get(signum, signal.SIG_DFL))
             raise KeyboardInterrupt
@@ -51,10 +64,14 @@ class GracefulStop:
         if self.requested:
             name = signal.Signals(self.signum).name
             print(f"[physdreamer] stopped by {name} at {where}", file=sys.stderr, flush=True)
+            requeue = self._previous.get(self.signum)
+            if self.signum == submitit_signal() and callable(requeue):
+                requeue(self.signum, None)  # submitit: requeue this job, then exit
             raise SystemExit(128 + self.signum)
 
     def install(self) -> GracefulStop:
-        for sig in (signal.SIGTERM, signal.SIGINT):
+        signals = (signal.SIGTERM, signal.SIGINT, submitit_signal())
+        for sig in dict.fromkeys(s for s in signals if s is not None):
             self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
