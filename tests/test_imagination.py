@@ -9,6 +9,7 @@ from conftest import AGENTS, ROBOTS, SLOTS, compose_cfg, make_agent
 
 from physdreamer.agent.imagination import imagine
 from physdreamer.agent.losses import lambda_return
+from physdreamer.agent.models import make_actor
 from physdreamer.config import target_config
 
 
@@ -157,3 +158,43 @@ def test_without_the_value_gradient_the_actor_gradient_ignores_the_critic(
         for p in agent.value.parameters():
             p.add_(torch.randn_like(p))
     assert torch.equal(before, actor_grad()) != value_gradient
+
+
+@pytest.mark.parametrize("kind", ["tanh_normal", "bounded_normal"])
+def test_the_score_log_prob_is_the_gaussians_log_density_at_the_drawn_sample(kind):
+    torch.manual_seed(0)
+    actor = make_actor(kind, 6, 2, 2, 16, 5.0)
+    feature, noise = torch.randn(4, 6), torch.randn(4, 2)
+    mean, std = actor(feature)
+    normal = torch.distributions.Normal(mean, std)
+    expected = normal.log_prob((mean + std * noise).detach()).sum(-1)
+    got = actor.score_log_prob(feature, noise)
+    torch.testing.assert_close(got - got[0], expected - expected[0])  # equal up to a constant
+    grads = [torch.autograd.grad(v.sum(), list(actor.parameters())) for v in (got, expected)]
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b)
+
+
+def test_the_reinforce_term_brings_the_critic_to_an_actor_without_its_slope(sim_batch):
+    """With ``value_gradient=False`` the critic reaches the actor's gradient only through the
+    REINFORCE term's advantages."""
+    agent = make_agent("physdreamer", "analytic", value_gradient=False, reinforce_scale=1.0)
+    _, actor_loss, _ = agent.losses()
+    latents = agent.world_model.observe(sim_batch(batch=2, length=6)).detach()
+
+    def actor_grad() -> torch.Tensor:
+        torch.manual_seed(0)
+        loss = actor_loss(latents)[0]["loss_actor"]
+        return torch.cat([g.flatten() for g in torch.autograd.grad(loss, agent.actor.parameters())])
+
+    before = actor_grad()
+    with torch.no_grad():
+        for p in agent.value.parameters():
+            p.add_(torch.randn_like(p))
+    assert not torch.equal(before, actor_grad())
+    actor_loss.reinforce_scale = 0.0
+    without = actor_grad()
+    with torch.no_grad():
+        for p in agent.value.parameters():
+            p.add_(torch.randn_like(p))
+    assert torch.equal(without, actor_grad())

@@ -45,7 +45,9 @@ class _Agent(nn.Module):
     ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
     the value that supplies the lambda-return targets (0: none, v1). ``value_gradient``: whether
     the actor's gradient also flows through the critic's values in its return (v1: yes; see
-    :class:`~physdreamer.agent.losses.ActorLoss`). ``explore_scale``: the
+    :class:`~physdreamer.agent.losses.ActorLoss`). ``reinforce_scale``: the weight of a
+    REINFORCE term with the critic as baseline in the actor's objective (0: none, v1).
+    ``explore_scale``: the
     weight of Plan2Explore's ensemble-disagreement bonus in the imagined reward
     (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none), annealed to 0 over
     ``explore_anneal_updates`` updates (0: constant). The constructor builds, in
@@ -97,6 +99,7 @@ class _Agent(nn.Module):
         return_norm: bool = False,
         slow_value_rate: float = 0.0,
         value_gradient: bool = True,
+        reinforce_scale: float = 0.0,
         x_hat_timing: str = "previous",
         explore_noise: float = 0.3,
         explore_scale: float = 0.0,
@@ -149,7 +152,7 @@ class _Agent(nn.Module):
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
-        self.value_gradient = value_gradient
+        self.value_gradient, self.reinforce_scale = value_gradient, reinforce_scale
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -180,6 +183,7 @@ class _Agent(nn.Module):
                 return_scale=self.return_scale,
                 bonus=self.explore,
                 value_gradient=self.value_gradient,
+                reinforce_scale=self.reinforce_scale,
             ),
             ValueLoss(self.value),
         )

@@ -29,8 +29,8 @@ def imagine(
     The actor reads stop-gradient features and samples (reparameterised), so gradients reach it
     only through the transitions, as in Dreamer v1. Returns a TensorDict ``[N, horizon]``:
     ``"feature" [N, H, F]`` of the latents after each action, ``"action" [N, H, A]``, the
-    policy's ``"entropy" [N, H]`` where it acted and, with a dynamics slot, ``"proprio" [N, H,
-    X]`` (their ``x_hat``).
+    policy's ``"entropy" [N, H]`` where it acted, the standard-normal ``"noise" [N, H, A]`` its
+    samples drew and, with a dynamics slot, ``"proprio" [N, H, X]`` (their ``x_hat``).
     """
     if horizon < 2:
         raise ValueError(f"horizon must be >= 2, got {horizon}")
@@ -60,6 +60,7 @@ def imagine(
         feature=torch.stack(features, 1),
         action=torch.stack(actions, 1),
         entropy=torch.stack(entropies, 1),
+        noise=action_noise.transpose(0, 1),
         batch_size=[num, horizon],
     )
     if dynamics is not None:

@@ -142,6 +142,15 @@ class _GaussianActor(nn.Module):
         mean, std = self(feature)
         return self._draw(mean, std, torch.randn_like(mean) if noise is None else noise)
 
+    def score_log_prob(self, feature: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """``log pi`` ``[*B]`` (up to a constant) of the sample that ``noise [*B, A]`` drew, as a
+        function of the actor's parameters only: the Gaussian's log-density at its fixed
+        pre-squash sample. Its gradient is the score function (REINFORCE); the squashing's
+        Jacobian at a fixed sample does not depend on the parameters."""
+        mean, std = self(feature)
+        sample = (mean + std * noise).detach()
+        return (-0.5 * ((sample - mean) / std).square() - std.log()).sum(-1)
+
 
 class TanhNormalActor(_GaussianActor):
     """Dreamer v1 action model: ``feature [*B, F]`` -> an action in ``[-1, 1]^A``.

@@ -33,7 +33,13 @@ class ActorLoss(LossModule):
     supplies the values in ``R``. ``value_gradient=False`` keeps those values' level in ``R`` but
     no gradient through them: the actor's pathwise gradient then flows through the imagined
     rewards only, not through the critic's slope at imagined states it was never fitted around
-    (docs/experiments/value-gradient.md). ``return_scale`` (a :class:`PercentileScale`), if given,
+    (docs/experiments/value-gradient.md). ``reinforce_scale`` > 0 adds the score-function
+    (REINFORCE) estimator with the critic as baseline, ``reinforce_scale * log pi(a_t | s_t) *
+    sg(A_t / S)`` with ``A_t = (1 - lambda) v(s_{t+1}) + lambda R_{t+1} - (v(s_t) - r(s_t)) /
+    gamma`` (what ``R_t`` bootstraps from, less its expectation under the critic, whose values
+    include the reward of arriving), for the
+    actions taken at imagined latents ``s_1..s_{H-2}``: the critic's long-term information
+    without its slope. ``return_scale`` (a :class:`PercentileScale`), if given,
     divides ``R`` by DreamerV3's ``max(1, P95 - P5)``. ``bonus`` (a :class:`Disagreement`), if
     given, adds its novelty bonus of each imagined transition (from ``s_i`` with the action
     taken there) to the reward of ``s_i``. The world model (dynamics slot included)
@@ -74,6 +80,7 @@ class ActorLoss(LossModule):
         return_scale: PercentileScale | None = None,
         bonus: Disagreement | None = None,
         value_gradient: bool = True,
+        reinforce_scale: float = 0.0,
     ) -> None:
         super().__init__()
         if start_temperature is not None and (imagine_subsample is None or start_temperature <= 0):
@@ -90,7 +97,7 @@ class ActorLoss(LossModule):
         self.__dict__["bonus"] = bonus  # trained by its own loss (DisagreementLoss)
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.entropy_scale = imagine_subsample, entropy_scale
-        self.value_gradient = value_gradient
+        self.value_gradient, self.reinforce_scale = value_gradient, reinforce_scale
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -135,6 +142,8 @@ class ActorLoss(LossModule):
         scale = 1.0 if self.return_scale is None else self.return_scale.update(returns)
         entropy = trajectory["entropy"][:, :-1].unsqueeze(-1)
         objective = discount * (returns / scale + self.entropy_scale * entropy)
+        if self.reinforce_scale > 0:
+            objective = objective + self._reinforce(trajectory, reward, value, returns, scale)
         out = trajectory[:, :-1]
         out.set("reward", reward.detach())
         out.set(keys.value, raw_value[:, :-1])
@@ -150,6 +159,22 @@ class ActorLoss(LossModule):
         if bonus is not None:
             losses["explore_bonus"] = bonus.detach().mean()
         return losses, out
+
+
+    def _reinforce(self, trajectory, reward, value, returns, scale) -> torch.Tensor:
+        """``[N, H - 1, 1]``: the score-function term of the actions at ``s_1..s_{H-2}`` (zero
+        at ``s_0``, whose value this loss does not compute), discounted like the rest."""
+        baseline = (value[:, :-2] - reward[:, :-1]) / self.gamma  # of s_1..s_{H-2}
+        target = (1 - self.lmbda) * value[:, 1:-1] + self.lmbda * returns[:, 1:]
+        advantage = ((target - baseline) / scale).detach()
+        log_prob = self.actor.score_log_prob(
+            trajectory["feature"][:, :-2].detach(), trajectory["noise"][:, 1:-1]
+        ).unsqueeze(-1)
+        steps = advantage.shape[1]
+        discount = self.gamma ** torch.arange(1, steps + 1, device=advantage.device,
+                                              dtype=advantage.dtype).reshape(1, steps, 1)
+        term = self.reinforce_scale * discount * log_prob * advantage
+        return torch.cat([torch.zeros_like(term[:, :1]), term], 1)
 
 
 class ValueLoss(LossModule):
