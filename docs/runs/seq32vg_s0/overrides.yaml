@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- train.seq_len=32
+- agent.model.value_gradient=false
