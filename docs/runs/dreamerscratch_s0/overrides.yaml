@@ -1,0 +1,4 @@
+- agent=dreamer
+- seed=0
+- threads=1
+- progress=false

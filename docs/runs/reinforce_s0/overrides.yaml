@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- agent.model.value_gradient=false
+- agent.model.reinforce_scale=1.0
