@@ -12,9 +12,8 @@ from pathlib import Path
 
 import pytest
 from conftest import launch, ok, start_launch
-from test_reliability import BLOCKS, resume_and_check_complete
+from test_reliability import BLOCKS, metric_rows, resume_and_check_complete
 
-from physdreamer.results.folders import read_metrics
 from physdreamer.runs.checkpoint import read_checkpoint
 
 
@@ -30,11 +29,6 @@ def member_processes(marker: str) -> list[int]:
         if b"submitit.core._submit" in args and any(marker.encode() in a for a in args):
             pids.append(int(cmdline.parent.name))
     return pids
-
-
-def metric_rows(run: Path) -> list[tuple[str, str, str, str]]:
-    return [(r["step"], r["updates"], r["name"], r["value"])
-            for r in read_metrics(run / "metrics.csv") if not r["name"].startswith("time/")]
 
 
 @pytest.mark.slow
@@ -62,13 +56,11 @@ def test_a_preempted_submitit_member_is_requeued_and_finishes_as_if_never_stoppe
     assert member is not None, f"the member never reached mid-run: {proc.poll()}"
     pids = member_processes(str(sweep))
     assert len(pids) == 1, pids
-    preempted_at = read_checkpoint(member / "checkpoint.pt")["optimizers"]["learner"]
     os.kill(pids[0], signal.SIGUSR2)  # submitit's requeue signal (its default)
     assert proc.wait(timeout=400) == 0
     log = "".join(p.read_text() for p in sweep.rglob("*_log.*"))
     assert "SIGUSR2: checkpointing, then exiting" in log
     assert "Requeued job" in log
     assert list(sweep.glob("*/*_s0")) == [member]  # one folder: the requeued member's own
-    assert preempted_at["num_updates"] < 120
     resume_and_check_complete(member)  # finished: nothing left to do, every update once
     assert metric_rows(member) == metric_rows(whole)

@@ -138,6 +138,21 @@ def test_a_transfer_draws_its_starts_as_its_own_config_says_on_the_source_archit
     assert target_config(uniform, source).agent.model.start_temperature is None
 
 
+def actor_gradient(agent, latents) -> torch.Tensor:
+    """The actor's flat gradient of ``loss_actor`` from ``latents``, with the same action
+    noise on every call."""
+    _, actor_loss, _ = agent.losses()
+    torch.manual_seed(0)
+    loss = actor_loss(latents)[0]["loss_actor"]
+    return torch.cat([g.flatten() for g in torch.autograd.grad(loss, agent.actor.parameters())])
+
+
+def perturb_critic(agent) -> None:
+    with torch.no_grad():
+        for p in agent.value.parameters():
+            p.add_(torch.randn_like(p))
+
+
 @pytest.mark.parametrize("value_gradient", [True, False])
 def test_without_the_value_gradient_the_actor_gradient_ignores_the_critic(
     sim_batch, value_gradient
@@ -145,19 +160,10 @@ def test_without_the_value_gradient_the_actor_gradient_ignores_the_critic(
     """The lambda-return is linear in the values: with them detached (``value_gradient=False``,
     no return scale) the actor's gradient is the rewards' alone, the same for any critic."""
     agent = make_agent("physdreamer", "analytic", value_gradient=value_gradient)
-    _, actor_loss, _ = agent.losses()
     latents = agent.world_model.observe(sim_batch(batch=2, length=6)).detach()
-
-    def actor_grad() -> torch.Tensor:
-        torch.manual_seed(0)  # the same action noise in both imaginations
-        loss = actor_loss(latents)[0]["loss_actor"]
-        return torch.cat([g.flatten() for g in torch.autograd.grad(loss, agent.actor.parameters())])
-
-    before = actor_grad()
-    with torch.no_grad():
-        for p in agent.value.parameters():
-            p.add_(torch.randn_like(p))
-    assert torch.equal(before, actor_grad()) != value_gradient
+    before = actor_gradient(agent, latents)
+    perturb_critic(agent)
+    assert torch.equal(before, actor_gradient(agent, latents)) != value_gradient
 
 
 @pytest.mark.parametrize("kind", ["tanh_normal", "bounded_normal"])
@@ -179,22 +185,11 @@ def test_the_reinforce_term_brings_the_critic_to_an_actor_without_its_slope(sim_
     """With ``value_gradient=False`` the critic reaches the actor's gradient only through the
     REINFORCE term's advantages."""
     agent = make_agent("physdreamer", "analytic", value_gradient=False, reinforce_scale=1.0)
-    _, actor_loss, _ = agent.losses()
     latents = agent.world_model.observe(sim_batch(batch=2, length=6)).detach()
-
-    def actor_grad() -> torch.Tensor:
-        torch.manual_seed(0)
-        loss = actor_loss(latents)[0]["loss_actor"]
-        return torch.cat([g.flatten() for g in torch.autograd.grad(loss, agent.actor.parameters())])
-
-    before = actor_grad()
-    with torch.no_grad():
-        for p in agent.value.parameters():
-            p.add_(torch.randn_like(p))
-    assert not torch.equal(before, actor_grad())
-    actor_loss.reinforce_scale = 0.0
-    without = actor_grad()
-    with torch.no_grad():
-        for p in agent.value.parameters():
-            p.add_(torch.randn_like(p))
-    assert torch.equal(without, actor_grad())
+    before = actor_gradient(agent, latents)
+    perturb_critic(agent)
+    assert not torch.equal(before, actor_gradient(agent, latents))
+    agent.reinforce_scale = 0.0
+    without = actor_gradient(agent, latents)
+    perturb_critic(agent)
+    assert torch.equal(without, actor_gradient(agent, latents))

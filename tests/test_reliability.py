@@ -266,6 +266,12 @@ def wait_for_checkpoint(run: Path, proc: subprocess.Popen, ready) -> dict:
     raise AssertionError(f"the run ended or stalled first: {proc.poll()}")
 
 
+def metric_rows(run: Path) -> list[tuple[str, str, str, str]]:
+    """``run``'s metrics.csv rows (step, updates, name, value), its wall-time rows left out."""
+    return [(r["step"], r["updates"], r["name"], r["value"])
+            for r in read_metrics(run / "metrics.csv") if not r["name"].startswith("time/")]
+
+
 def resume_and_check_complete(run: Path) -> None:
     """Resume ``run``: it ends with every update done and every evaluation logged, once."""
     ok(launch(*BLOCKS, f"resume={run}"))
@@ -365,11 +371,7 @@ def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
     assert proc.returncode == 143
     resume_and_check_complete(run)
 
-    def rows(folder: Path) -> list[tuple]:
-        return [(r["step"], r["updates"], r["name"], r["value"])
-                for r in read_metrics(folder / "metrics.csv") if not r["name"].startswith("time/")]
-
-    assert rows(run) == rows(whole)
+    assert metric_rows(run) == metric_rows(whole)
 
 
 def test_a_resume_with_other_settings_is_refused_and_leaves_the_run_untouched(tmp_path: Path):
@@ -438,11 +440,7 @@ def test_ten_random_sigkills_leave_the_run_as_if_it_had_never_stopped(tmp_path: 
     assert kills >= 5, "the run finished too early for the test to mean anything"
     resume_and_check_complete(run)
 
-    def rows(folder: Path) -> list[tuple]:
-        return [(r["step"], r["updates"], r["name"], r["value"])
-                for r in read_metrics(folder / "metrics.csv") if not r["name"].startswith("time/")]
-
-    assert rows(run) == rows(whole)
+    assert metric_rows(run) == metric_rows(whole)
     killed, reference = replay_rows(run), replay_rows(whole)
     assert killed.shape == reference.shape == torch.Size([1500])
     for key in reference.keys(True, True):

@@ -141,9 +141,10 @@ class ActorLoss(LossModule):
         discount = discount.reshape(1, steps, 1).expand_as(returns)
         scale = 1.0 if self.return_scale is None else self.return_scale.update(returns)
         entropy = trajectory["entropy"][:, :-1].unsqueeze(-1)
-        objective = discount * (returns / scale + self.entropy_scale * entropy)
+        per_step = returns / scale + self.entropy_scale * entropy
         if self.reinforce_scale > 0:
-            objective = objective + self._reinforce(trajectory, reward, value, returns, scale)
+            per_step = per_step + self._reinforce(trajectory, reward, value, returns, scale)
+        objective = discount * per_step
         out = trajectory[:, :-1]
         out.set("reward", reward.detach())
         out.set(keys.value, raw_value[:, :-1])
@@ -160,20 +161,16 @@ class ActorLoss(LossModule):
             losses["explore_bonus"] = bonus.detach().mean()
         return losses, out
 
-
     def _reinforce(self, trajectory, reward, value, returns, scale) -> torch.Tensor:
-        """``[N, H - 1, 1]``: the score-function term of the actions at ``s_1..s_{H-2}`` (zero
-        at ``s_0``, whose value this loss does not compute), discounted like the rest."""
+        """``[N, H - 1, 1]``, undiscounted: the score-function term of the actions at
+        ``s_1..s_{H-2}``, zero at ``s_0`` (whose value this loss does not compute)."""
         baseline = (value[:, :-2] - reward[:, :-1]) / self.gamma  # of s_1..s_{H-2}
         target = (1 - self.lmbda) * value[:, 1:-1] + self.lmbda * returns[:, 1:]
         advantage = ((target - baseline) / scale).detach()
         log_prob = self.actor.score_log_prob(
             trajectory["feature"][:, :-2].detach(), trajectory["noise"][:, 1:-1]
         ).unsqueeze(-1)
-        steps = advantage.shape[1]
-        discount = self.gamma ** torch.arange(1, steps + 1, device=advantage.device,
-                                              dtype=advantage.dtype).reshape(1, steps, 1)
-        term = self.reinforce_scale * discount * log_prob * advantage
+        term = self.reinforce_scale * log_prob * advantage
         return torch.cat([torch.zeros_like(term[:, :1]), term], 1)
 
 
