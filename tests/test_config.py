@@ -126,6 +126,20 @@ def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit()
             schema.validate(compose_cfg(*overrides))
 
 
+def test_an_action_repeat_needs_whole_decisions_and_its_own_data():
+    repeat = "agent.model.action_repeat=5"
+    schema.validate(compose_cfg(repeat))  # the 25-step prefill hold is 5 decisions
+    schema.validate(compose_cfg(repeat, "dynamics=learned"))
+    for overrides, message in (
+        (("agent.model.action_repeat=3",), "divide the 500-step episode"),
+        (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, .* 25"),
+        ((repeat, "experiment=demonstrations"), "prefill_policy=random"),
+        ((repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain"), "not mode=train with dy"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            schema.validate(compose_cfg(*overrides))
+
+
 def test_pretrained_slot_settings_apply_where_the_run_pretrains_only(tmp_path):
     """``dynamics.pretrain.*`` sets the learned slot a frozen run pretrains (by default open
     loop, overshoot 45); null keeps learned.yaml's value; a change from the frozen option's

@@ -10,3 +10,4 @@ model:
   damping_scale: 1.0
   current_speed: 0.0
   straight_through: true   # surrogate gradient through the slew limit (false: the exact, often zero, one)
+  control_steps: ${agent.model.action_repeat}  # control steps per agent step

@@ -13,3 +13,4 @@ model:
   current_speed: [0.0, 0.5]   # m/s, U[low, high] (Heron only)
   current_direction: null     # rad from the heading at the imagination start, [low, high]; null: the whole circle
   straight_through: true      # surrogate gradient through the slew limit (as dynamics=analytic)
+  control_steps: ${agent.model.action_repeat}  # control steps per agent step

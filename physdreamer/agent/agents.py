@@ -50,7 +50,10 @@ class _Agent(nn.Module):
     ``explore_scale``: the
     weight of Plan2Explore's ensemble-disagreement bonus in the imagined reward
     (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none), annealed to 0 over
-    ``explore_anneal_updates`` updates (0: constant). The constructor builds, in
+    ``explore_anneal_updates`` updates (0: constant). ``action_repeat``: env steps each
+    decision is held; the world model, imagination and the λ-return then run at that coarser
+    step (the replay stores one step per decision: ``physdreamer.runs.collection.agent_steps``).
+    The constructor builds, in
     this order, the world model (:func:`_world_model`), the actor and the value; the remaining
     keywords configure the losses (:meth:`losses`) and the acting policy (:meth:`policy`).
     """
@@ -105,8 +108,11 @@ class _Agent(nn.Module):
         explore_scale: float = 0.0,
         explore_anneal_updates: int = 0,
         embed_proprio: bool = False,
+        action_repeat: int = 1,
     ) -> None:
         super().__init__()
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
         _check_sizes(
             env_stoch=env_stoch, env_deter=env_deter, env_hidden=env_hidden, cnn_depth=cnn_depth,
             reward_units=reward_units, value_units=value_units, actor_units=actor_units,
@@ -153,6 +159,7 @@ class _Agent(nn.Module):
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
         self.value_gradient, self.reinforce_scale = value_gradient, reinforce_scale
+        self.action_repeat = action_repeat
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -196,12 +203,13 @@ class _Agent(nn.Module):
             self.actor,
             explore=explore,
             noise=self.explore_noise if explore else 0.0,
+            action_repeat=self.action_repeat,
         )
 
     def primer(self) -> Transform:
         """Env transform (a ``TensorDictPrimer``) that creates and zeroes the policy's recurrent
         keys at reset; append it to a ``TransformedEnv`` that also has an ``InitTracker``."""
-        return make_primer(self.world_model)
+        return make_primer(self.world_model, self.action_repeat)
 
     @torch.no_grad()
     def predict_proprio(

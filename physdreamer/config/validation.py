@@ -171,6 +171,7 @@ def validate(cfg: DictConfig) -> None:
         f"train.seq_len={cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len}",
     )
     _check_pretrained_slot(cfg)
+    _check_action_repeat(cfg)
     if not 0.0 <= cfg.pretrain.weight_average < 1.0:
         raise ValueError(
             f"pretrain.weight_average must be in [0, 1), got {cfg.pretrain.weight_average}"
@@ -190,6 +191,27 @@ def validate(cfg: DictConfig) -> None:
     check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
     if cfg.agent.uses_dynamics:
         check_target_kwargs(cfg.dynamics.model, "dynamics.model")
+
+
+def _check_action_repeat(cfg: DictConfig) -> None:
+    """An action repeat k > 1 needs episodes and prefill holds of whole decisions, and a run
+    whose data the agent collects at its own rate (mode=train, not a pretrained slot)."""
+    k = OmegaConf.select(cfg, "agent.model.action_repeat", default=1)
+    if k == 1:
+        return
+    name = f"agent.model.action_repeat={k}"
+    if k < 1 or EPISODE_STEPS % k:
+        raise ValueError(f"{name} must be >= 1 and divide the {EPISODE_STEPS}-step episode")
+    if cfg.train.prefill_policy != "random" or cfg.train.prefill_hold % k:
+        raise ValueError(
+            f"{name} needs train.prefill_policy=random and a train.prefill_hold that is a "
+            f"multiple of {k}, got {cfg.train.prefill_policy} and {cfg.train.prefill_hold}"
+        )
+    if cfg.mode != Mode.train or (cfg.agent.uses_dynamics and cfg.dynamics.name == "frozen"):
+        raise ValueError(
+            f"{name} is for mode=train with dynamics=analytic|learned (the agent collects its "
+            f"data at its own rate), not mode={cfg.mode} with dynamics={cfg.dynamics.name}"
+        )
 
 
 def _check_transfer_comparison(cfg: DictConfig) -> None:

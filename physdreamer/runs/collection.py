@@ -60,3 +60,31 @@ def collection_metrics(batch: TensorDictBase) -> dict[str, float]:
         f"collect/{key}": batch["next", key].mean().item()
         for key in ("reward_distance", "reward_velocity")
     }
+
+
+#: how an agent step reduces the ``("next", ...)`` values of its env steps (others: the last's)
+REDUCED_KEYS = {"reward": "mean", "reward_distance": "mean", "reward_velocity": "mean",
+                "collision": "amax"}
+
+
+def agent_steps(batch: TensorDictBase, action_repeat: int) -> TensorDictBase:
+    """The collected env steps ``[*E, T]`` as the agent's steps ``[*E, T / k]`` for an action
+    repeat of k: the root keys of each decision step (its observation and the action held for k
+    steps) and the ``("next", ...)`` keys of the last of its k steps (the next decision's
+    observation, the end flags), except ``REDUCED_KEYS``: the rewards are the mean over the k
+    steps (so they keep their per-step scale), a collision is one in any of them. Episodes start
+    at a decision (every collector starts at a reset); T must be a multiple of k. k = 1 returns
+    ``batch``."""
+    if action_repeat == 1:
+        return batch
+    time, steps = batch.ndim - 1, batch.shape[-1]
+    if steps % action_repeat:
+        raise ValueError(f"{steps} steps are not a multiple of action_repeat={action_repeat}")
+    out = batch[..., ::action_repeat].exclude("next")
+    nxt = batch.get("next")[..., action_repeat - 1 :: action_repeat].clone()
+    for key, reduce in REDUCED_KEYS.items():
+        if key in nxt.keys():
+            grouped = batch.get(("next", key)).unflatten(time, (-1, action_repeat))
+            nxt.set(key, getattr(grouped.float(), reduce)(time + 1).to(nxt.get(key).dtype))
+    out.set("next", nxt)
+    return out

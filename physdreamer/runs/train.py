@@ -21,7 +21,12 @@ from physdreamer.results.curves import learning_curves
 from physdreamer.results.plots import proprio_prediction
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
 from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
-from physdreamer.runs.collection import RECURRENT_KEYS, collection_metrics, make_collector
+from physdreamer.runs.collection import (
+    RECURRENT_KEYS,
+    agent_steps,
+    collection_metrics,
+    make_collector,
+)
 from physdreamer.runs.console import training_summary
 from physdreamer.runs.diagnostics import Coverage, PhaseTimer
 from physdreamer.runs.evaluate import run_evaluation
@@ -143,7 +148,8 @@ class Training:
         every ``train.eval_every_episodes`` episodes and at the end."""
         t = self.cfg.train
         check_free_space(self.run, t.disk_reserve_mb)
-        self.replay.extend(batch.exclude(*RECURRENT_KEYS).reshape(-1).cpu())
+        steps = agent_steps(batch.exclude(*RECURRENT_KEYS), self.agent.action_repeat)
+        self.replay.extend(steps.reshape(-1).cpu())
         self.counters["env_steps"] += batch.numel()
         self.counters["episodes"] += int(batch["next", "done"].sum())
         self.log(collection_metrics(batch) | self.coverage.update(batch))

@@ -2,7 +2,8 @@
 differentiable torch that reproduces the simulator's substeps (``envs/robots.py``) in the body
 frame.
 
-One control step = ``SUBSTEPS`` substeps of h = ``SUBSTEP_DT`` with the action held, each in the
+One agent step = ``control_steps`` control steps (the agent's action repeat) of ``SUBSTEPS``
+substeps of h = ``SUBSTEP_DT`` each, with the action held, each substep in the
 simulator's order: slew the command, lag the actuator, forces from the state at the start of
 the substep, semi-implicit Euler. pymunk integrates the world-frame velocity and then the
 heading, so in the body frame of the next substep the planar velocity is rotated by ``−r h``:
@@ -99,11 +100,14 @@ class AnalyticDynamics(DynamicsModel):
     state_dim = 3
     trainable = False
 
-    def __init__(self, std: float) -> None:
+    def __init__(self, std: float, control_steps: int = 1) -> None:
         super().__init__()
         if std <= 0:
             raise ValueError(f"std must be > 0, got {std}")
+        if control_steps < 1:
+            raise ValueError(f"control_steps must be >= 1, got {control_steps}")
         self.register_buffer("std", torch.tensor(float(std)))
+        self.substeps = SUBSTEPS * control_steps  # physics substeps per agent step
 
     def posterior_step(
         self, belief: torch.Tensor, x: torch.Tensor
@@ -141,8 +145,9 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         current_direction: float = 0.0,
         std: float = 1e-3,
         straight_through: bool = True,
+        control_steps: int = 1,
     ) -> None:
-        super().__init__(std)
+        super().__init__(std, control_steps)
         p = params or HeronParams()
         self.straight_through = straight_through
         if damping_scale <= 0 or current_speed < 0:
@@ -202,12 +207,12 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         linear_damping: torch.Tensor,
         quadratic_damping: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """One control step: ``(ν, command, thrust, body-frame current (c_u, c_v) or None,
-        action)`` after ``SUBSTEPS`` substeps, with damping matrices (diagonals) that broadcast
+        """One agent step: ``(ν, command, thrust, body-frame current (c_u, c_v) or None,
+        action)`` after ``self.substeps`` substeps, with damping matrices (diagonals) that broadcast
         against ``ν [*B, 3]`` (``[3]``, or ``[*B, 3]`` for per-trajectory parameters)."""
         if current is not None:  # (c_u, c_v, 0): no yaw component
             current = nn.functional.pad(current, (0, 1))
-        for _ in range(SUBSTEPS):
+        for _ in range(self.substeps):
             command = slew_step(command, action, self._slew, self.straight_through)
             thrust = thrust.lerp(self.thrust_map(command), self._alpha)
             nu_r = nu if current is None else nu - current
@@ -241,8 +246,9 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         damping_scale: float = 1.0,
         std: float = 1e-3,
         straight_through: bool = True,
+        control_steps: int = 1,
     ) -> None:
-        super().__init__(std)
+        super().__init__(std, control_steps)
         p = params or HuskyParams()
         self.straight_through = straight_through
         if damping_scale <= 0:
@@ -271,13 +277,13 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         action: torch.Tensor,
         alpha: float | torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One control step: ``(state [*B, 3], command − twist [*B, 2], action)`` -> the next
+        """One agent step: ``(state [*B, 3], command − twist [*B, 2], action)`` -> the next
         ``(state, command − twist)``, with the lag's per-substep gain ``alpha`` (a float, or a
         ``[*B, 1]`` tensor for per-trajectory parameters)."""
         twist = state[..., 0::2]
         command = twist + offset
         target = action * self.command_scale
-        for _ in range(SUBSTEPS):
+        for _ in range(self.substeps):
             command = slew_step(command, target, self.max_change, self.straight_through)
             twist = twist.lerp(command, alpha)
         return twist @ self.twist_to_state, command - twist
@@ -285,10 +291,10 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
 
 def analytic_dynamics(robot: str, **overrides) -> DynamicsModel:
     """The analytic dynamics of ``robot`` ("heron" | "husky") with keyword ``overrides`` of its
-    class (``params``, ``damping_scale``, ``std``, ``straight_through``; Heron also
-    ``current_speed``, ``current_direction``). Like the simulator, the current acts on the Heron
-    only: the ``current_*`` overrides are dropped for the Husky (one perturbation config serves
-    both).
+    class (``params``, ``damping_scale``, ``std``, ``straight_through``, ``control_steps``;
+    Heron also ``current_speed``, ``current_direction``). Like the simulator, the current acts on
+    the Heron only: the ``current_*`` overrides are dropped for the Husky (one perturbation config
+    serves both).
     """
     if robot == "heron":
         return AnalyticHeronDynamics(**overrides)

@@ -96,8 +96,11 @@ class RandomisedHeronDynamics(AnalyticHeronDynamics):
         current_direction: float | Sequence[float] | None = None,
         std: float = 1e-3,
         straight_through: bool = True,
+        control_steps: int = 1,
     ) -> None:
-        super().__init__(params, std=std, straight_through=straight_through)  # nominal buffers
+        super().__init__(
+            params, std=std, straight_through=straight_through, control_steps=control_steps
+        )  # nominal buffers
         self.belief_dim = type(self).belief_dim
         self.damping_range = _damping_range(damping_scale)
         self.speed_range = _range("current_speed", current_speed, 0.0)
@@ -165,8 +168,11 @@ class RandomisedHuskyDynamics(AnalyticHuskyDynamics):
         damping_scale: float | Sequence[float] = (1.0, 2.5),
         std: float = 1e-3,
         straight_through: bool = True,
+        control_steps: int = 1,
     ) -> None:
-        super().__init__(params, std=std, straight_through=straight_through)
+        super().__init__(
+            params, std=std, straight_through=straight_through, control_steps=control_steps
+        )
         self.damping_range = _damping_range(damping_scale)
 
     @property
@@ -211,12 +217,13 @@ def randomised_dynamics(
     current_direction: float | Sequence[float] | None = None,
     std: float = 1e-3,
     straight_through: bool = True,
+    control_steps: int = 1,
 ) -> DynamicsModel:
     """The randomised analytic dynamics of ``robot`` ("heron" | "husky"), ranges as in
     :class:`RandomisedHeronDynamics`. The ``current_*`` ranges are ignored for the Husky (one
     config serves both, as for :func:`~physdreamer.agent.dynamics.analytic.analytic_dynamics`)."""
     common = dict(params=params, damping_scale=damping_scale, std=std,
-                  straight_through=straight_through)
+                  straight_through=straight_through, control_steps=control_steps)
     if robot == "heron":
         return RandomisedHeronDynamics(
             **common, current_speed=current_speed, current_direction=current_direction

@@ -1,0 +1,83 @@
+"""The action repeat (``agent.model.action_repeat``): the policy holds each decision k env steps,
+the replay stores one step per decision, and the analytic slot steps k control steps at once."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import make_agent
+from tensordict import TensorDict
+from test_agent import make_env
+from torchrl.collectors import Collector
+
+from physdreamer.agent.dynamics.analytic import analytic_dynamics
+from physdreamer.runs.collection import agent_steps
+
+K = 4
+
+
+def test_the_policy_holds_each_decision_and_its_filter_waits(tmp_path):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=K)
+    collector = Collector(
+        lambda: make_env(agent, "heron", max_episode_steps=10),
+        agent.policy(explore=True),
+        frames_per_batch=20,
+        total_frames=20,
+    )
+    data = next(iter(collector))
+    collector.shutdown()
+    action, belief = data["action"], data["next", "recurrent", "env", "belief"]
+    # decisions at 0, 4, 8 of each 10-step episode: the reset restarts the count
+    decisions = [0, 4, 8, 10, 14, 18]
+    for start in decisions:
+        block = slice(start, min(start + K, 10 * (start // 10 + 1)))
+        assert (action[block] == action[start]).all(), start
+        assert (belief[block] == belief[start]).all(), start
+    assert (action[decisions[1:]] != action[[d - 1 for d in decisions[1:]]]).all()
+    assert data["recurrent", "phase"].squeeze(-1).tolist() == [0, 1, 2, 3, 0, 1, 2, 3, 0, 1] * 2
+
+
+def test_agent_steps_keep_decisions_and_average_the_rewards():
+    steps = 8
+    t = torch.arange(steps, dtype=torch.float32)
+    batch = TensorDict(
+        {
+            "proprio": t[:, None].expand(steps, 3),
+            "action": (t // K)[:, None].expand(steps, 2),
+            "is_init": (t == 0)[:, None],
+            "next": {
+                "proprio": (t + 1)[:, None].expand(steps, 3),
+                "reward": t[:, None],
+                "collision": (t == 5)[:, None],
+                "done": (t == steps - 1)[:, None],
+            },
+        },
+        batch_size=[steps],
+    )
+    out = agent_steps(batch, K)
+    assert out.batch_size == torch.Size([2])
+    assert out["proprio"][:, 0].tolist() == [0.0, 4.0]  # the decisions' observations
+    assert out["action"][:, 0].tolist() == [0.0, 1.0]  # the held actions
+    assert out["next", "proprio"][:, 0].tolist() == [4.0, 8.0]  # the next decisions'
+    assert out["next", "reward"].squeeze(-1).tolist() == [1.5, 5.5]  # means over k steps
+    assert out["next", "collision"].squeeze(-1).tolist() == [False, True]
+    assert out["next", "done"].squeeze(-1).tolist() == [False, True]
+    assert agent_steps(batch, 1) is batch
+    with pytest.raises(ValueError, match="multiple of action_repeat=3"):
+        agent_steps(batch, 3)
+
+
+@pytest.mark.parametrize("robot", ["heron", "husky"])
+def test_one_analytic_agent_step_is_k_control_steps(robot):
+    one, repeated = analytic_dynamics(robot), analytic_dynamics(robot, control_steps=K)
+    state, belief = one.initial(torch.Size([5]))
+    action = torch.rand(5, 2) * 2 - 1
+    expected = (state, belief)
+    for _ in range(K):
+        nxt, _, _, nbelief = one.prior_step(*expected, action)
+        expected = (nxt, nbelief)
+    got, _, _, got_belief = repeated.prior_step(state, belief, action)
+    torch.testing.assert_close(got, expected[0])
+    torch.testing.assert_close(got_belief, expected[1])
+    assert not torch.allclose(got, one.prior_step(state, belief, action)[0])
