@@ -5,15 +5,26 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import make_agent
+from conftest import (
+    HOLD,
+    OPEN_WATER,
+    START_HEADING,
+    assert_tracks,
+    held_actions,
+    make_agent,
+    predict,
+    simulate,
+)
 from tensordict import TensorDict
 from test_agent import make_env
 from torchrl.collectors import Collector
 
+from envs.robots import Heron, Husky
 from physdreamer.agent.dynamics.analytic import analytic_dynamics
 from physdreamer.runs.collection import agent_steps
 
 K = 4
+assert HOLD % K == 0
 
 
 def test_the_policy_holds_each_decision_and_its_filter_waits(tmp_path):
@@ -69,15 +80,19 @@ def test_agent_steps_keep_decisions_and_average_the_rewards():
 
 
 @pytest.mark.parametrize("robot", ["heron", "husky"])
-def test_one_analytic_agent_step_is_k_control_steps(robot):
-    one, repeated = analytic_dynamics(robot), analytic_dynamics(robot, control_steps=K)
-    state, belief = one.initial(torch.Size([5]))
-    action = torch.rand(5, 2) * 2 - 1
-    expected = (state, belief)
-    for _ in range(K):
-        nxt, _, _, nbelief = one.prior_step(*expected, action)
-        expected = (nxt, nbelief)
-    got, _, _, got_belief = repeated.prior_step(state, belief, action)
-    torch.testing.assert_close(got, expected[0])
-    torch.testing.assert_close(got_belief, expected[1])
-    assert not torch.allclose(got, one.prior_step(state, belief, action)[0])
+def test_one_analytic_agent_step_tracks_the_simulator_over_k_control_steps(robot):
+    """Every ``K``-th simulated step, from actions held ``HOLD`` (a multiple of ``K``) steps: the
+    Husky's step is exact; the Heron's velocity takes ``SUBSTEPS`` substeps of ``K`` x h under
+    the mean thrust, within 0.05 m/s (rad/s) over 20 s of open loop."""
+    make = Heron if robot == "heron" else Husky
+    sims = [make(OPEN_WATER, (0.0, 0.0, START_HEADING)) for _ in range(3)]
+    actions = held_actions(3)
+    simulated = simulate(sims, actions)[K - 1 :: K]
+    model = analytic_dynamics(robot, control_steps=K)
+    predicted = predict(model, *model.initial(torch.Size([3])), actions[::K])
+    assert_tracks(simulated, predicted, tolerance=0.05 if robot == "heron" else 1e-4)
+    one = analytic_dynamics(robot)  # guards the comparison: one control step is not K
+    state, belief = one.initial(torch.Size([3]))
+    action = torch.from_numpy(actions[0]).float()
+    assert not torch.allclose(one.prior_step(state, belief, action)[0],
+                              model.prior_step(state, belief, action)[0], atol=1e-2)

@@ -26,22 +26,40 @@ from envs.params import SUBSTEP_DT, SUBSTEPS, HeronParams, HuskyParams
 from physdreamer.agent.dynamics.base import DynamicsModel
 
 
-def slew_step(
+def held_slew(
     command: torch.Tensor,
     target: torch.Tensor,
     max_change: float | torch.Tensor,
+    substeps: int,
     straight_through: bool,
 ) -> torch.Tensor:
-    """``command`` moved towards ``target`` by at most ``max_change`` (a float or a tensor that
-    broadcasts). ``straight_through``: the backward pass treats the limit as absent (gradient 1
-    w.r.t. ``target``), so a saturated actuator still tells the actor which way to push; the
-    exact gradient there is 0, which starves imagination of action gradients while the actor
-    explores with large, fast-changing actions. The forward value is the same either way."""
-    change = target - command
-    limited = torch.clamp(change, -max_change, max_change)
+    """The slew-limited ``command [*B, D]`` after each of ``substeps`` substeps towards a held
+    ``target`` (moved by at most ``max_change``, a float or a tensor that broadcasts, per
+    substep): ``[*B, substeps, D]``. With the target held, the command after ``j`` substeps is
+    ``command + clamp(target − command, ±j max_change)``, so all substeps come at once.
+    ``straight_through``: the backward pass treats the limit as absent (gradient 1 w.r.t.
+    ``target``), so a saturated actuator still tells the actor which way to push; the exact
+    gradient there is 0, which starves imagination of action gradients while the actor explores
+    with large, fast-changing actions. The forward value is the same either way."""
+    steps = torch.arange(1, substeps + 1, dtype=command.dtype, device=command.device)[:, None]
+    bound = steps * max_change  # [substeps, D] or [substeps, 1]
+    change = (target - command).unsqueeze(-2)
+    limited = torch.maximum(torch.minimum(change, bound), -bound)
     if straight_through:
         limited = change + (limited - change).detach()
-    return command + limited
+    return command.unsqueeze(-2) + limited
+
+
+def held_lag(initial: torch.Tensor, inputs: torch.Tensor, alpha: float) -> torch.Tensor:
+    """A first-order lag ``y_j = y_{j−1} + alpha (u_j − y_{j−1})`` from ``initial [*B, D]``
+    over ``inputs [*B, n, D]``, all substeps at once: ``y_j = β^j y_0 + Σ_i alpha β^{j−i} u_i``
+    with ``β = 1 − alpha`` (a lower-triangular matrix). Returns ``[*B, n, D]``."""
+    n = inputs.shape[-2]
+    j = torch.arange(n, dtype=inputs.dtype, device=inputs.device)
+    beta = 1.0 - alpha
+    weights = (alpha * beta ** (j[:, None] - j[None, :])).tril()
+    decay = beta ** (j + 1.0)
+    return decay[:, None] * initial.unsqueeze(-2) + weights @ inputs
 
 
 def lag_gain(time_constant: float) -> float:
@@ -133,7 +151,7 @@ class AnalyticHeronDynamics(AnalyticDynamics):
     knows no world frame, so for the simulator's world-frame direction β and a start heading ψ0
     pass ``β − ψ0``. ``damping_scale`` (k) scales both damping matrices. A zero belief means:
     thrusters idle and no current; use ``initial`` to start with the current.
-    ``straight_through``: the slew limit's surrogate gradient (:func:`slew_step`).
+    ``straight_through``: the slew limit's surrogate gradient (:func:`held_slew`).
     """
 
     def __init__(
@@ -170,8 +188,9 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         self.register_buffer(
             "quadratic_damping", damping_scale * torch.tensor(p.quadratic_damping)
         )
+        self.velocity_dt = SUBSTEP_DT * control_steps  # the velocity's substep
         self.register_buffer(
-            "step_over_mass", SUBSTEP_DT / torch.tensor([p.mass, p.mass, p.inertia])
+            "step_over_mass", self.velocity_dt / torch.tensor([p.mass, p.mass, p.inertia])
         )
         direction = torch.tensor([math.cos(current_direction), math.sin(current_direction)])
         self.register_buffer("initial_current", current_speed * direction)
@@ -212,16 +231,19 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         against ``ν [*B, 3]`` (``[3]``, or ``[*B, 3]`` for per-trajectory parameters)."""
         if current is not None:  # (c_u, c_v, 0): no yaw component
             current = nn.functional.pad(current, (0, 1))
-        for _ in range(self.substeps):
-            command = slew_step(command, action, self._slew, self.straight_through)
-            thrust = thrust.lerp(self.thrust_map(command), self._alpha)
+        commands = held_slew(command, action, self._slew, self.substeps, self.straight_through)
+        thrusts = held_lag(thrust, self.thrust_map(commands), self._alpha)
+        forces = thrusts @ self.allocation  # [*B, substeps, 3]
+        # the velocity's substeps: SUBSTEPS of control_steps x h, under the mean thrust
+        forces = forces.unflatten(-2, (SUBSTEPS, -1)).mean(-2)
+        for force in forces.unbind(-2):
             nu_r = nu if current is None else nu - current
             damping = torch.addcmul(linear_damping, quadratic_damping, nu_r.abs()) * nu_r
-            turn = nu[..., 2:] * SUBSTEP_DT
-            nu = torch.addcmul(nu, thrust @ self.allocation - damping, self.step_over_mass)
-            nu = self.turn(nu, turn)
+            turn = nu[..., 2:] * self.velocity_dt
+            nu = self.turn(torch.addcmul(nu, force - damping, self.step_over_mass), turn)
             if current is not None:
                 current = self.turn(current, turn)
+        command, thrust = commands[..., -1, :], thrusts[..., -1, :]
         return nu, command, thrust, None if current is None else current[..., :2]
 
 
@@ -234,7 +256,7 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
     state, so that a zero belief (a slice starting from zero latents) means an actuator in
     steady state at the observed velocity, not a robot commanded to stop. In the simulator's
     terms: command = (u, r) + belief. ``straight_through``: the slew limit's surrogate
-    gradient (:func:`slew_step`).
+    gradient (:func:`held_slew`).
     """
 
     belief_dim = 2
@@ -281,10 +303,11 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         ``(state, command − twist)``, with the lag's per-substep gain ``alpha`` (a float, or a
         ``[*B, 1]`` tensor for per-trajectory parameters)."""
         twist = state[..., 0::2]
-        command = twist + offset
         target = action * self.command_scale
-        for _ in range(self.substeps):
-            command = slew_step(command, target, self.max_change, self.straight_through)
+        commands = held_slew(
+            twist + offset, target, self.max_change, self.substeps, self.straight_through
+        )
+        for command in commands.unbind(-2):
             twist = twist.lerp(command, alpha)
         return twist @ self.twist_to_state, command - twist
 
