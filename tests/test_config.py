@@ -130,11 +130,18 @@ def test_an_action_repeat_needs_whole_decisions_and_its_own_data():
     repeat = "agent.model.action_repeat=5"
     schema.validate(compose_cfg(repeat))  # the 25-step prefill hold is 5 decisions
     schema.validate(compose_cfg(repeat, "dynamics=learned"))
+    schema.validate(compose_cfg(
+        repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain", "pretrain.policy=held"
+    ))
     for overrides, message in (
         (("agent.model.action_repeat=3",), "divide the 500-step episode"),
         (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, .* 25"),
         ((repeat, "experiment=demonstrations"), "prefill_policy=random"),
-        ((repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain"), "not mode=train with dy"),
+        ((repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain"), "pretrain.policy=held"),
+        (
+            (repeat, "mode=transfer", "transfer=heron_to_husky", "transfer.source_run=x"),
+            "not transfer",
+        ),
     ):
         with pytest.raises(ValueError, match=message):
             schema.validate(compose_cfg(*overrides))

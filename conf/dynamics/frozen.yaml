@@ -9,6 +9,7 @@ model:
   _target_: physdreamer.agent.dynamics.learned.load_frozen_dynamics
   checkpoint: ${..checkpoint}
   robot: ${robot.name}
+  action_repeat: ${agent.model.action_repeat}
 pretrain:          # with checkpoint=pretrain: the slot it pretrains, over learned.yaml (null keeps
                    # its value). Trained open loop: the x decoder also learns along 45-step prior
                    # rollouts, the Fig. 2 measure (its runs: README, "Learning on this machine";

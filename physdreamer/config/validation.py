@@ -25,6 +25,9 @@ from physdreamer.config.folders import (
 from physdreamer.config.resume import check_resume
 from physdreamer.config.schema import EPISODE_STEPS, Mode
 
+#: the steps each action of ``pretrain.policy=held`` is held (``ScriptedPolicy``'s segment)
+HELD_SEGMENT = 25
+
 
 def accepted_kwargs(target: Any) -> dict[str, inspect.Parameter] | None:
     """The keywords ``target`` accepts; a class whose ``__init__`` forwards ``**kwargs`` to its
@@ -194,23 +197,27 @@ def validate(cfg: DictConfig) -> None:
 
 
 def _check_action_repeat(cfg: DictConfig) -> None:
-    """An action repeat k > 1 needs episodes and prefill holds of whole decisions, and a run
-    whose data the agent collects at its own rate (mode=train, not a pretrained slot)."""
+    """An action repeat k > 1 needs episodes and held random actions of whole decisions, and
+    data collected at the agent's rate (training and pretraining runs; not the transfers)."""
     k = OmegaConf.select(cfg, "agent.model.action_repeat", default=1)
     if k == 1:
         return
     name = f"agent.model.action_repeat={k}"
     if k < 1 or EPISODE_STEPS % k:
         raise ValueError(f"{name} must be >= 1 and divide the {EPISODE_STEPS}-step episode")
+    if cfg.mode not in (Mode.train, Mode.pretrain_dynamics):
+        raise ValueError(f"{name} is for mode=train and mode=pretrain_dynamics, not {cfg.mode}")
     if cfg.train.prefill_policy != "random" or cfg.train.prefill_hold % k:
         raise ValueError(
             f"{name} needs train.prefill_policy=random and a train.prefill_hold that is a "
             f"multiple of {k}, got {cfg.train.prefill_policy} and {cfg.train.prefill_hold}"
         )
-    if cfg.mode != Mode.train or (cfg.agent.uses_dynamics and cfg.dynamics.name == "frozen"):
+    pretrains = cfg.mode == Mode.pretrain_dynamics or pretrains_dynamics(cfg)
+    if pretrains and (cfg.pretrain.policy != "held" or HELD_SEGMENT % k):
         raise ValueError(
-            f"{name} is for mode=train with dynamics=analytic|learned (the agent collects its "
-            f"data at its own rate), not mode={cfg.mode} with dynamics={cfg.dynamics.name}"
+            f"{name} pretrains on actions held whole decisions: pretrain.policy=held (its "
+            f"{HELD_SEGMENT}-step segments) with a repeat that divides {HELD_SEGMENT}, got "
+            f"pretrain.policy={cfg.pretrain.policy}"
         )
 
 

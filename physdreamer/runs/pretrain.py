@@ -30,6 +30,7 @@ from physdreamer.config import (
 )
 from physdreamer.results.curves import learning_curves
 from physdreamer.results.plots import proprio_prediction
+from physdreamer.runs.collection import agent_steps
 from physdreamer.runs.environment import make_env, scripted_policy
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import make_replay, sample_slices, save_replay
@@ -51,14 +52,15 @@ POLICIES = {
 
 def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len: int):
     """A replay of ``steps`` env steps of the ``pretrain.policy`` (:data:`POLICIES`) on
-    ``cfg.robot``, on random lakes drawn from ``cfg.seed``."""
+    ``cfg.robot``, on random lakes drawn from ``cfg.seed``, stored at the agent's rate
+    (:func:`~physdreamer.runs.collection.agent_steps`)."""
     replay = make_replay(folder, max(steps, seq_len), seq_len, batch_size)
     policy = POLICIES[str(cfg.pretrain.policy)](cfg.robot, cfg.seed, cfg.pretrain.action_noise)
     env_fn = partial(make_env, cfg.robot, cfg.perturbation, seed=cfg.seed)
     collector = Collector(env_fn, policy, frames_per_batch=500, total_frames=steps)
     bar = progress(steps, f"collect ({cfg.pretrain.policy})", cfg.progress)
     for batch in collector:
-        replay.extend(batch.reshape(-1))
+        replay.extend(agent_steps(batch, cfg.agent.model.action_repeat).reshape(-1))
         bar.update(batch.numel())
     collector.shutdown()
     bar.close()
@@ -115,7 +117,7 @@ def pretrain(cfg: DictConfig, run_dir: str | Path) -> Path:
         logger.log(row | wall if i == len(history) else row, p.env_steps, i)
     logger.close()
     path = run_dir / "dynamics.pt"
-    save_dynamics(dynamics, path, robot=cfg.robot.name)
+    save_dynamics(dynamics, path, cfg.robot.name, cfg.agent.model.action_repeat)
     batch = sample_slices(replay)
     observed = min(5, p.seq_len // 2)
     with torch.no_grad():

@@ -79,13 +79,17 @@ class LearnedDynamics(DynamicsModel):
         return self.eval()
 
 
-def save_dynamics(dynamics: LearnedDynamics, path: str | os.PathLike, robot: str) -> None:
-    """Write ``{"kind", "robot", "config", "state_dict"}`` atomically (temp file + rename)."""
+def save_dynamics(
+    dynamics: LearnedDynamics, path: str | os.PathLike, robot: str, action_repeat: int = 1
+) -> None:
+    """Write ``{"kind", "robot", "action_repeat", "config", "state_dict"}`` atomically (temp
+    file + rename); ``action_repeat``: the env steps of one of its steps (its data's)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "kind": CHECKPOINT_KIND,
         "robot": robot,
+        "action_repeat": action_repeat,
         "config": dict(dynamics.config),
         "state_dict": dynamics.state_dict(),
     }
@@ -95,10 +99,11 @@ def save_dynamics(dynamics: LearnedDynamics, path: str | os.PathLike, robot: str
 
 
 def load_frozen_dynamics(
-    checkpoint: str | os.PathLike, robot: str | None = None
+    checkpoint: str | os.PathLike, robot: str | None = None, action_repeat: int | None = None
 ) -> LearnedDynamics:
     """The frozen slot: a :class:`LearnedDynamics` from ``checkpoint`` (written by
-    :func:`save_dynamics`), frozen. ``robot``, if given, must match the checkpoint's.
+    :func:`save_dynamics`), frozen. ``robot`` and ``action_repeat``, if given, must match the
+    checkpoint's (a checkpoint without an action repeat was trained on every env step).
 
     Raises FileNotFoundError for a missing file, ValueError for anything that does not match."""
     path = Path(checkpoint)
@@ -114,6 +119,12 @@ def load_frozen_dynamics(
     if robot is not None and payload.get("robot") != robot:
         raise ValueError(
             f"dynamics checkpoint {path} is for robot {payload.get('robot')!r}, not {robot!r}"
+        )
+    trained_repeat = payload.get("action_repeat", 1)
+    if action_repeat is not None and trained_repeat != action_repeat:
+        raise ValueError(
+            f"dynamics checkpoint {path} steps {trained_repeat} env steps at a time, the agent "
+            f"{action_repeat} (agent.model.action_repeat): pretrain it with the agent's repeat"
         )
     try:
         dynamics = LearnedDynamics(**payload["config"])
