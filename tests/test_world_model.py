@@ -155,6 +155,10 @@ def test_frozen_checkpoint_errors_name_the_problem(tmp_path):
     save_dynamics(dynamics, path, "heron")
     with pytest.raises(ValueError, match="robot 'heron', not 'husky'"):
         load_frozen_dynamics(path, robot="husky")
+    with pytest.raises(ValueError, match="steps 1 env steps at a time, the agent 5"):
+        load_frozen_dynamics(path, action_repeat=5)
+    save_dynamics(dynamics, tmp_path / "repeat5.pt", "heron", action_repeat=5)
+    load_frozen_dynamics(tmp_path / "repeat5.pt", action_repeat=5)
     payload = torch.load(path)
     payload["config"]["deter"] = 17
     torch.save(payload, tmp_path / "bad_shape.pt")
