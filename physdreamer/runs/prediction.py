@@ -128,6 +128,11 @@ def predict_runs(report: DictConfig) -> int:
         for run in chosen:
             path = run.path / prediction_file(policy)
             path.unlink(missing_ok=True)  # never a stale one from an earlier checkpoint
+            repeat = OmegaConf.select(run.cfg, "agent.model.action_repeat", default=1)
+            if repeat != 1:  # the test policies change their action every env step
+                print(f"[report] Fig. 2 skips {run.path}: its slot steps {repeat} env steps at "
+                      "a time (agent.model.action_repeat), the test sequences one")
+                continue
             key = OmegaConf.to_yaml({"robot": run.cfg.robot, "perturbation": run.cfg.perturbation})
             if key not in batches:
                 folder = Path(scratch) / f"test_{len(batches)}"
