@@ -139,8 +139,8 @@ def test_an_action_repeat_needs_whole_decisions_and_its_own_data():
         ((repeat, "experiment=demonstrations"), "prefill_policy=random"),
         ((repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain"), "pretrain.policy=held"),
         (
-            (repeat, "mode=transfer", "transfer=heron_to_husky", "transfer.source_run=x"),
-            "not transfer",
+            (repeat, "mode=transfer_comparison", "experiment=fig5_transfer", "seed=0"),
+            "pretrain.policy=held",
         ),
     ):
         with pytest.raises(ValueError, match=message):

@@ -197,22 +197,26 @@ def validate(cfg: DictConfig) -> None:
 
 
 def _check_action_repeat(cfg: DictConfig) -> None:
-    """An action repeat k > 1 needs episodes and held random actions of whole decisions, and
-    data collected at the agent's rate (training and pretraining runs; not the transfers)."""
+    """An action repeat k > 1 needs episodes and held random actions of whole decisions (the
+    prefill, and the data a frozen slot pretrains on); a transfer checks its source run's
+    repeat when it opens it."""
     k = OmegaConf.select(cfg, "agent.model.action_repeat", default=1)
     if k == 1:
         return
     name = f"agent.model.action_repeat={k}"
     if k < 1 or EPISODE_STEPS % k:
         raise ValueError(f"{name} must be >= 1 and divide the {EPISODE_STEPS}-step episode")
-    if cfg.mode not in (Mode.train, Mode.pretrain_dynamics):
-        raise ValueError(f"{name} is for mode=train and mode=pretrain_dynamics, not {cfg.mode}")
     if cfg.train.prefill_policy != "random" or cfg.train.prefill_hold % k:
         raise ValueError(
             f"{name} needs train.prefill_policy=random and a train.prefill_hold that is a "
             f"multiple of {k}, got {cfg.train.prefill_policy} and {cfg.train.prefill_hold}"
         )
-    pretrains = cfg.mode == Mode.pretrain_dynamics or pretrains_dynamics(cfg)
+    pretrains = (
+        cfg.mode == Mode.pretrain_dynamics
+        or pretrains_dynamics(cfg)
+        or (cfg.mode == Mode.transfer_comparison
+            and cfg.transfer_comparison.frozen_dynamics == PRETRAIN)
+    )
     if pretrains and (cfg.pretrain.policy != "held" or HELD_SEGMENT % k):
         raise ValueError(
             f"{name} pretrains on actions held whole decisions: pretrain.policy=held (its "

@@ -54,6 +54,15 @@ def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
             f"transfer={cfg.transfer.name} expects a {cfg.transfer.source_robot} source run, "
             f"{source.root} is robot={source_cfg.robot.name}"
         )
+    repeat, source_repeat = (
+        c.agent.model.get("action_repeat", 1) for c in (cfg, source_cfg)
+    )
+    if repeat != source_repeat:
+        raise ValueError(
+            f"source run {source.root} steps {source_repeat} env steps at a time "
+            f"(agent.model.action_repeat), this agent {repeat}: its replay and this imagination "
+            "must share the step"
+        )
     if not (source.replay / "storage" / "storage_metadata.json").exists():
         raise FileNotFoundError(f"source run {source.root} has no replay in {source.replay}")
     agent = build_agent(source_cfg)
