@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import launch, ok, start_launch
+from omegaconf import OmegaConf
 
 from physdreamer.runs.checkpoint import read_checkpoint
 
@@ -257,3 +258,15 @@ def test_pretrain_frozen_transfer_chain(tmp_path: Path, smoke_run: Path):
         f"hydra.run.dir={tmp_path}/bad",
     )
     assert bad.returncode != 0 and "has no replay" in bad.stderr
+    source_repeat = OmegaConf.load(smoke_run / ".hydra/config.yaml").agent.model.action_repeat
+    other = launch(
+        "experiment=smoke",
+        "mode=transfer",
+        "transfer=heron_to_husky",
+        "robot=husky",
+        "dynamics=analytic",
+        f"agent.model.action_repeat={5 if source_repeat == 1 else 1}",
+        f"transfer.source_run={smoke_run}",
+        f"hydra.run.dir={tmp_path}/other_repeat",
+    )
+    assert other.returncode != 0 and "must share the step" in other.stderr
