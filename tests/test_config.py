@@ -27,10 +27,11 @@ SMALL = ["agent.model.env_stoch=4", "agent.model.env_deter=8", "agent.model.env_
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("dyn")
-    paths = {}
+    paths, repeat = {}, compose_cfg().agent.model.action_repeat  # the default agent's step
     for robot in ROBOTS:
         paths[robot] = folder / f"{robot}.pt"
-        save_dynamics(LearnedDynamics(stoch=5, deter=50, hidden=50), paths[robot], robot=robot)
+        dynamics = LearnedDynamics(stoch=5, deter=50, hidden=50)
+        save_dynamics(dynamics, paths[robot], robot=robot, action_repeat=repeat)
     return paths
 
 
@@ -65,8 +66,11 @@ def test_the_default_learns_from_held_random_actions_and_demonstrations_change_o
     model = default.agent.model
     assert model.actor == "bounded_normal" and model.distance_head == "twohot_linear"
     assert model.start_temperature == 5.0 and model.decode_stride == 2
+    assert model.action_repeat == 5 and default.pretrain.policy == "held"
     assert demos.train.prefill_policy == "mixed" and demos.train.env_steps == 30_000
+    assert demos.agent.model.action_repeat == 1  # the controller acts every env step
     demos.train.prefill_policy, demos.train.env_steps = "random", 40_000
+    demos.agent.model.action_repeat = 5
     assert demos == default  # nothing else
     # the figure presets train the default's agent; the paper's values are experiment=paper
     for figure in ("fig4_robustness", "fig5_transfer"):
@@ -74,6 +78,7 @@ def test_the_default_learns_from_held_random_actions_and_demonstrations_change_o
     paper = compose_cfg("experiment=paper")
     assert paper.agent.model.actor == "tanh_normal" and paper.agent.model.env_deter == 300
     assert paper.dynamics.name == "learned" and paper.train.prefill_hold == 1
+    assert paper.agent.model.action_repeat == 1
 
 
 def test_the_baselines_inherit_the_physdreamer_values_they_share():
@@ -137,9 +142,12 @@ def test_an_action_repeat_needs_whole_decisions_and_its_own_data():
         (("agent.model.action_repeat=3",), "divide the 500-step episode"),
         (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, .* 25"),
         ((repeat, "experiment=demonstrations"), "prefill_policy=random"),
-        ((repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain"), "pretrain.policy=held"),
         (
-            (repeat, "mode=transfer_comparison", "experiment=fig5_transfer", "seed=0"),
+            (repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain", "pretrain.policy=mixed"),
+            "pretrain.policy=held",
+        ),
+        (
+            (repeat, "experiment=fig5_transfer", "seed=0", "pretrain.policy=mixed"),
             "pretrain.policy=held",
         ),
     ):

@@ -147,11 +147,11 @@ class EvalConf:
 
 @dataclass
 class PretrainConf:
-    # mixed: the scripted controller with half of its 25-step segments replaced by a held
-    # uniform random action (covers the actions an actor takes); scripted | noisy (scripted +
-    # N(0, 0.3) on the actions) | random | held (every 25-step segment a held uniform random
-    # action: task-agnostic excitation, no controller)
-    policy: str = "mixed"
+    # held: every 25-step segment a held uniform random action (task-agnostic excitation, no
+    # controller; whole decisions of an action repeat that divides 25) | mixed: the scripted
+    # controller with half of its 25-step segments replaced by a held uniform random action |
+    # scripted | noisy (scripted + N(0, 0.3) on the actions) | random
+    policy: str = "held"
     # std of Gaussian noise on the scripted controller's actions of scripted and mixed (clipped
     # to [-1, 1]; noisy keeps its 0.3): the step-to-step jitter a stochastic actor's thrust has
     action_noise: float = 0.0
