@@ -10,6 +10,7 @@ from conftest import (
     OPEN_WATER,
     START_HEADING,
     assert_tracks,
+    compose_cfg,
     held_actions,
     make_agent,
     predict,
@@ -96,3 +97,23 @@ def test_one_analytic_agent_step_tracks_the_simulator_over_k_control_steps(robot
     action = torch.from_numpy(actions[0]).float()
     assert not torch.allclose(one.prior_step(state, belief, action)[0],
                               model.prior_step(state, belief, action)[0], atol=1e-2)
+
+
+def test_a_run_at_the_default_repeat_stores_one_step_per_decision(tmp_path):
+    from physdreamer.runs.replay import reopen_replay
+    from physdreamer.runs.train import train
+
+    cfg = compose_cfg("experiment=smoke", "agent.model.action_repeat=5", "train.prefill_hold=25",
+                      "train.env_steps=1000", "eval.max_steps=20", "eval.warmup=5",
+                      "threads=1", "train.plots=false")
+    assert cfg.agent.model.action_repeat == compose_cfg().agent.model.action_repeat
+    train(cfg, tmp_path)
+    t = cfg.train
+    replay = reopen_replay(tmp_path / "replay", t.replay_capacity, t.seq_len, t.batch_size)
+    steps = replay.storage[: len(replay)]
+    assert len(replay) == 1000 // 5  # two 500-step episodes of 100 decisions
+    assert steps["is_init"].squeeze(-1).nonzero().squeeze(-1).tolist() == [0, 100]
+    actions = steps["action"][:100]  # the prefill: each 25-step action is 5 decisions
+    assert (actions.reshape(20, 5, 2) == actions[::5, None]).all()
+    assert (actions[5::5] != actions[:-5:5]).any(-1).all()
+    assert (tmp_path / "checkpoint.pt").is_file()

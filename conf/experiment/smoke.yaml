@@ -1,7 +1,9 @@
 # @package _global_
-# Every part exercised in a minute or two: tiny networks, few steps. Not for results.
+# Every part exercised in a minute or two: tiny networks, few steps, an action every env step
+# (the default's repeat of 5: tests/test_action_repeat.py). Not for results.
 agent:
   model:
+    action_repeat: 1
     env_stoch: 4
     env_deter: 16
     env_hidden: 16

@@ -174,7 +174,6 @@ def validate(cfg: DictConfig) -> None:
         f"train.seq_len={cfg.train.seq_len} / pretrain.seq_len={cfg.pretrain.seq_len}",
     )
     _check_pretrained_slot(cfg)
-    _check_action_repeat(cfg)
     if not 0.0 <= cfg.pretrain.weight_average < 1.0:
         raise ValueError(
             f"pretrain.weight_average must be in [0, 1), got {cfg.pretrain.weight_average}"
@@ -190,6 +189,7 @@ def validate(cfg: DictConfig) -> None:
     ):
         if OmegaConf.select(cfg, key) not in choices:
             raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")
+    _check_action_repeat(cfg)
     built_in = ("dynamics", "n_beams", "action_dim", "target_speed", "velocity_reward")
     check_target_kwargs(cfg.agent.model, "agent.model", provided=built_in)
     if cfg.agent.uses_dynamics:

@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- agent.model.action_repeat=4
+- train.prefill_hold=24
