@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- agent.model.action_repeat=5
+- agent.model.value_gradient=false
