@@ -3,8 +3,9 @@
 # conf/agent/physdreamer.yaml) on the analytic slot, learning from its own experience: it acts
 # every 5 env steps (agent.model.action_repeat); a prefill of twenty 500-step episodes of uniform
 # random actions, each held 25 steps, then 100 updates of 16 x 50 agent steps per episode; the
-# critic and actor learn 10x and 3.75x faster than Dreamer v1's, the model at 2e-3. experiment=demonstrations prefills with the scripted controller instead;
-# experiment=paper is the paper's setting, experiment=smoke a quick check of every part.
+# critic and actor learn 10x and 3.75x faster than Dreamer v1's, the model at 2e-3.
+# experiment=demonstrations prefills with the scripted controller instead; experiment=paper is
+# the paper's setting, experiment=smoke a quick check of every part.
 defaults:
   - physdreamer_schema
   - robot: heron

@@ -17,8 +17,7 @@ from conftest import (
     simulate,
 )
 from tensordict import TensorDict
-from test_agent import make_env
-from torchrl.collectors import Collector
+from test_agent import collect_episodes
 
 from envs.robots import Heron, Husky
 from physdreamer.agent.dynamics.analytic import analytic_dynamics
@@ -31,14 +30,7 @@ assert HOLD % K == 0
 def test_the_policy_holds_each_decision_and_its_filter_waits(tmp_path):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=K)
-    collector = Collector(
-        lambda: make_env(agent, "heron", max_episode_steps=10),
-        agent.policy(explore=True),
-        frames_per_batch=20,
-        total_frames=20,
-    )
-    data = next(iter(collector))
-    collector.shutdown()
+    data = collect_episodes(agent, 20, episode_steps=10)
     action, belief = data["action"], data["next", "recurrent", "env", "belief"]
     # decisions at 0, 4, 8 of each 10-step episode: the reset restarts the count
     decisions = [0, 4, 8, 10, 14, 18]

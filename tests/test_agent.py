@@ -24,6 +24,20 @@ def make_env(agent, robot: str, **kwargs) -> TransformedEnv:
     return env
 
 
+def collect_episodes(agent, frames: int, episode_steps: int):
+    """``frames`` steps of the agent's exploring policy in a Heron ``Collector``, episodes of
+    ``episode_steps``."""
+    collector = Collector(
+        lambda: make_env(agent, "heron", max_episode_steps=episode_steps),
+        agent.policy(explore=True),
+        frames_per_batch=frames,
+        total_frames=frames,
+    )
+    data = next(iter(collector))
+    collector.shutdown()
+    return data
+
+
 @pytest.mark.parametrize("robot", ROBOTS)
 @pytest.mark.parametrize("kind, slot", COMBINATIONS)
 def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, tmp_path):
@@ -89,14 +103,7 @@ def test_losses_update_and_policy_keys_and_shapes(kind, slot, robot, sim_batch, 
 def test_policy_resets_its_recurrent_state_at_every_episode_start(tmp_path):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "learned", tmp_path=tmp_path)
-    collector = Collector(
-        lambda: make_env(agent, "heron", max_episode_steps=7),
-        agent.policy(explore=True),
-        frames_per_batch=16,
-        total_frames=16,
-    )
-    data = next(iter(collector))
-    collector.shutdown()
+    data = collect_episodes(agent, 16, episode_steps=7)
     starts = data["is_init"].squeeze(-1).nonzero().squeeze(-1).tolist()
     assert starts == [0, 7, 14]
     recurrent = data["recurrent"]

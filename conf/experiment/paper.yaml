@@ -1,8 +1,8 @@
 # @package _global_
 # The paper's setting: the Dreamer v1 sizes and options (300-unit RSSM, 400-unit heads, the
 # tanh-normal actor, unit-Gaussian reward and value heads, a learned reward, an action every env
-# step), the v1 learning rates, the learned slot, a 5-episode uniform random prefill, and the authors' train ratio of
-# 100 updates of 50 x 50 per 500-step episode, 2 h of training. For a GPU; on a 2-core CPU an
+# step), the v1 learning rates, the learned slot, a 5-episode uniform random prefill, and the
+# authors' train ratio of 100 updates of 50 x 50 per 500-step episode, 2 h of training. For a GPU; on a 2-core CPU an
 # update takes ~2 s. python launch.py experiment=paper
 defaults:
   - override /dynamics: learned

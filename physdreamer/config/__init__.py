@@ -36,6 +36,7 @@ from physdreamer.config.resume import (
 )
 from physdreamer.config.schema import (
     EPISODE_STEPS,
+    HELD_SEGMENT,
     CollectorConf,
     Config,
     Mode,
@@ -48,7 +49,7 @@ from physdreamer.config.schema import (
 from physdreamer.config.validation import accepted_kwargs, check_target_kwargs, validate
 
 __all__ = [
-    "CONF_DIR", "EPISODE_STEPS", "PRETRAIN", "RESUMABLE_CHANGES", "SETTINGS_SUFFIX",
+    "CONF_DIR", "EPISODE_STEPS", "HELD_SEGMENT", "PRETRAIN", "RESUMABLE_CHANGES", "SETTINGS_SUFFIX",
     "CollectorConf", "Config", "Mode", "PerturbationConf", "ReportConf", "RobotConf", "TrainConf",
     "TransferConf", "accepted_kwargs", "check_resume", "check_target_kwargs", "condition",
     "condition_name", "group_option", "group_options", "learning_settings", "pretrained_checkpoint",

@@ -16,6 +16,7 @@ from typing import Any
 from omegaconf import MISSING
 
 EPISODE_STEPS = 500  # max_episode_steps of the registered simulator ids
+HELD_SEGMENT = 25  # steps each held random action of the data-collection policies lasts
 
 
 class Choice(str, Enum):

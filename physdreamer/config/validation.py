@@ -23,10 +23,7 @@ from physdreamer.config.folders import (
     set_values,
 )
 from physdreamer.config.resume import check_resume
-from physdreamer.config.schema import EPISODE_STEPS, Mode
-
-#: the steps each action of ``pretrain.policy=held`` is held (``ScriptedPolicy``'s segment)
-HELD_SEGMENT = 25
+from physdreamer.config.schema import EPISODE_STEPS, HELD_SEGMENT, Mode
 
 
 def accepted_kwargs(target: Any) -> dict[str, inspect.Parameter] | None:
@@ -98,6 +95,7 @@ _BOUNDS = (
     ("train.batch_size", 1, True),
     ("train.seq_len", 1, True),
     ("train.prefill_hold", 1, True),
+    ("agent.model.action_repeat", 1, True),
     ("train.disk_reserve_mb", 0, True),
     ("train.updates_per_episode", 0, True),
     ("train.eval_every_episodes", 1, True),
@@ -204,8 +202,8 @@ def _check_action_repeat(cfg: DictConfig) -> None:
     if k == 1:
         return
     name = f"agent.model.action_repeat={k}"
-    if k < 1 or EPISODE_STEPS % k:
-        raise ValueError(f"{name} must be >= 1 and divide the {EPISODE_STEPS}-step episode")
+    if EPISODE_STEPS % k:
+        raise ValueError(f"{name} must divide the {EPISODE_STEPS}-step episode")
     if cfg.train.prefill_policy != "random" or cfg.train.prefill_hold % k:
         raise ValueError(
             f"{name} needs train.prefill_policy=random and a train.prefill_hold that is a "

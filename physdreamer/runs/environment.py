@@ -15,6 +15,8 @@ from torchrl.envs import Compose, EnvBase, InitTracker, SerialEnv, Transform, Tr
 from torchrl.envs.gym_like import default_info_dict_reader
 from torchrl.envs.libs.gym import GymEnv
 
+from physdreamer.config import HELD_SEGMENT
+
 INFO_SPEC = Composite(
     reward_distance=Unbounded(()),
     reward_velocity=Unbounded(()),
@@ -84,7 +86,7 @@ class ScriptedPolicy(TensorDictModuleBase):
         angles: np.ndarray,
         target_speed: float | None = None,
         random_segments: float = 0.0,
-        segment: int = 25,
+        segment: int = HELD_SEGMENT,
         seed: int = 0,
         action_noise: float = 0.0,
     ):
@@ -140,7 +142,7 @@ def scripted_policy(
     random_segments: float = 0.0,
     seed: int = 0,
     action_noise: float = 0.0,
-    segment: int = 25,
+    segment: int = HELD_SEGMENT,
 ) -> ScriptedPolicy:
     """The scripted controller of ``robot``, for the simulator's beam layout (with random
     segments: see :class:`ScriptedPolicy`)."""
