@@ -18,10 +18,13 @@ from conftest import (
 )
 from tensordict import TensorDict
 from test_agent import collect_episodes
+from torchrl.collectors import Collector
 
 from envs.robots import Heron, Husky
 from physdreamer.agent.dynamics.analytic import analytic_dynamics
 from physdreamer.runs.collection import agent_steps
+from physdreamer.runs.environment import make_env
+from physdreamer.runs.pretrain import POLICIES
 
 K = 4
 assert HOLD % K == 0
@@ -40,6 +43,25 @@ def test_the_policy_holds_each_decision_and_its_filter_waits(tmp_path):
         assert (belief[block] == belief[start]).all(), start
     assert (action[decisions[1:]] != action[[d - 1 for d in decisions[1:]]]).all()
     assert data["recurrent", "phase"].squeeze(-1).tolist() == [0, 1, 2, 3, 0, 1, 2, 3, 0, 1] * 2
+
+
+@pytest.mark.parametrize("name", ["noisy", "random", "mixed"])
+def test_the_data_collection_policies_hold_each_decision(name):
+    """At an action repeat the pretraining (and Fig. 2's test) policies choose every k env steps
+    from each episode's start and hold the action; at k = 1 they choose every step."""
+    cfg = compose_cfg()
+    env = lambda: make_env(cfg.robot, cfg.perturbation, max_episode_steps=10)  # noqa: E731
+    actions = {}
+    for k in (1, 5):
+        policy = POLICIES[name](cfg.robot, 0, 0.3, k)
+        collector = Collector(env, policy, frames_per_batch=20, total_frames=20)
+        actions[k] = next(iter(collector))["action"]
+        collector.shutdown()
+    changes = (actions[5].diff(dim=0).abs().sum(-1) > 0).nonzero().squeeze(-1) + 1
+    assert set(changes.tolist()) <= {5, 10, 15}  # decisions at 0 and 5 of each episode
+    assert len(changes) >= 2
+    if name != "mixed":  # the controller's own segments are smooth; noise and draws are not
+        assert (actions[1].diff(dim=0).abs().sum(-1) > 0).sum() >= 15
 
 
 def test_agent_steps_keep_decisions_and_average_the_rewards():
@@ -109,3 +131,18 @@ def test_a_run_at_the_default_repeat_stores_one_step_per_decision(tmp_path):
     assert (actions.reshape(20, 5, 2) == actions[::5, None]).all()
     assert (actions[5::5] != actions[:-5:5]).any(-1).all()
     assert (tmp_path / "checkpoint.pt").is_file()
+
+
+def test_fig2_test_sequences_are_decisions_of_a_held_controller(tmp_path):
+    """At an action repeat Fig. 2's fresh sequences hold the controller's action k steps and
+    store one step per decision, so the slot of k control steps predicts them open loop; the
+    slot of one control step does not."""
+    from physdreamer.runs.prediction import fresh_sequences, prediction_errors
+
+    cfg = compose_cfg("agent.model.action_repeat=5", "progress=false")
+    batch = fresh_sequences(cfg, "noisy", tmp_path / "test", sequences=4)
+    assert batch.batch_size == torch.Size([4, 50])
+    held = prediction_errors(analytic_dynamics("heron", control_steps=5), batch)
+    one = prediction_errors(analytic_dynamics("heron"), batch)
+    assert held["ratio_u"] < 0.3 and held["ratio_r"] < 0.3
+    assert one["model_u"] > 2 * held["model_u"]

@@ -131,24 +131,23 @@ def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit()
             schema.validate(compose_cfg(*overrides))
 
 
-def test_an_action_repeat_needs_whole_decisions_and_its_own_data():
+def test_an_action_repeat_needs_whole_decisions_and_held_segments_of_them():
     repeat = "agent.model.action_repeat=5"
     schema.validate(compose_cfg(repeat))  # the 25-step prefill hold is 5 decisions
     schema.validate(compose_cfg(repeat, "dynamics=learned"))
+    schema.validate(compose_cfg(repeat, "experiment=demonstrations"))  # the controller held
     schema.validate(compose_cfg(
-        repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain", "pretrain.policy=held"
+        repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain", "pretrain.policy=mixed"
     ))
+    pretraining = ("agent.model.action_repeat=2", "train.prefill_hold=50", "dynamics=frozen")
     for overrides, message in (
         (("agent.model.action_repeat=3",), "divide the 500-step episode"),
-        (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, .* 25"),
-        ((repeat, "experiment=demonstrations"), "prefill_policy=random"),
+        (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, got 25"),
+        ((*pretraining, "dynamics.checkpoint=pretrain"), "must divide pretrain.policy's 25"),
         (
-            (repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain", "pretrain.policy=mixed"),
-            "pretrain.policy=held",
-        ),
-        (
-            (repeat, "experiment=fig5_transfer", "seed=0", "pretrain.policy=mixed"),
-            "pretrain.policy=held",
+            ("agent.model.action_repeat=2", "train.prefill_hold=50", "experiment=fig5_transfer",
+             "seed=0"),
+            "must divide pretrain.policy's 25",
         ),
     ):
         with pytest.raises(ValueError, match=message):

@@ -195,19 +195,19 @@ def validate(cfg: DictConfig) -> None:
 
 
 def _check_action_repeat(cfg: DictConfig) -> None:
-    """An action repeat k > 1 needs episodes and held random actions of whole decisions (the
-    prefill, and the data a frozen slot pretrains on); a transfer checks its source run's
-    repeat when it opens it."""
+    """An action repeat k > 1 needs episodes of whole decisions and held segments of whole
+    decisions (the prefill's, and those of the data a frozen slot pretrains on); a transfer
+    checks its source run's repeat when it opens it."""
     k = OmegaConf.select(cfg, "agent.model.action_repeat", default=1)
     if k == 1:
         return
     name = f"agent.model.action_repeat={k}"
     if EPISODE_STEPS % k:
         raise ValueError(f"{name} must divide the {EPISODE_STEPS}-step episode")
-    if cfg.train.prefill_policy != "random" or cfg.train.prefill_hold % k:
+    if cfg.train.prefill_hold % k:
         raise ValueError(
-            f"{name} needs train.prefill_policy=random and a train.prefill_hold that is a "
-            f"multiple of {k}, got {cfg.train.prefill_policy} and {cfg.train.prefill_hold}"
+            f"{name} needs a train.prefill_hold that is a multiple of {k}, got "
+            f"{cfg.train.prefill_hold}"
         )
     pretrains = (
         cfg.mode == Mode.pretrain_dynamics
@@ -215,11 +215,10 @@ def _check_action_repeat(cfg: DictConfig) -> None:
         or (cfg.mode == Mode.transfer_comparison
             and cfg.transfer_comparison.frozen_dynamics == PRETRAIN)
     )
-    if pretrains and (cfg.pretrain.policy != "held" or HELD_SEGMENT % k):
+    if pretrains and HELD_SEGMENT % k:
         raise ValueError(
-            f"{name} pretrains on actions held whole decisions: pretrain.policy=held (its "
-            f"{HELD_SEGMENT}-step segments) with a repeat that divides {HELD_SEGMENT}, got "
-            f"pretrain.policy={cfg.pretrain.policy}"
+            f"{name} pretrains on actions held whole decisions, so the repeat must divide "
+            f"pretrain.policy's {HELD_SEGMENT}-step segments"
         )
 
 
@@ -249,7 +248,7 @@ def _check_report(report: DictConfig) -> None:
         )
     if not Path(report.dir).is_dir():
         raise ValueError(f"report.dir={report.dir}: no such folder")
-    policies = ("scripted", "mixed", "noisy", "random")
+    policies = ("scripted", "mixed", "noisy", "random", "held")
     if report.prediction_policy not in policies:
         raise ValueError(
             f"report.prediction_policy must be one of {policies}, got {report.prediction_policy!r}"

@@ -41,7 +41,7 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
         hold = {"segment": cfg.train.prefill_hold} if cfg.train.prefill_hold > 1 else {}
         policy = scripted_policy(
             cfg.robot, random_segments=0.5 if mixed else 1.0,
-            seed=cfg.seed + counters["episodes"], **hold,
+            seed=cfg.seed + counters["episodes"], hold=cfg.agent.model.action_repeat, **hold,
         )
     return Collector(
         env_fn,

@@ -75,7 +75,9 @@ class ScriptedPolicy(TensorDictModuleBase):
     of ``segment`` steps, and each segment, with that probability, holds one uniform random
     action instead of following the controller, so the data cover the whole action space
     (spins, stops, reversing, full thrust) and the transitions back to cruising.
-    ``action_noise``: std of Gaussian noise added to the controller's actions (clipped)."""
+    ``action_noise``: std of Gaussian noise added to the controller's actions (clipped).
+    ``hold`` > 1 makes it act at an agent's rate (an action repeat): the action is chosen every
+    ``hold`` env steps of the episode and held in between (``segment`` a multiple of it)."""
 
     in_keys = ["laser", "proprio", "is_init"]
     out_keys = ["action"]
@@ -89,29 +91,39 @@ class ScriptedPolicy(TensorDictModuleBase):
         segment: int = HELD_SEGMENT,
         seed: int = 0,
         action_noise: float = 0.0,
+        hold: int = 1,
     ):
         super().__init__()
         from envs.controllers import ShoreFollowingController
 
-        if not 0.0 <= random_segments <= 1.0 or segment < 1:
-            raise ValueError(f"need random_segments in [0, 1], segment >= 1: {random_segments}")
+        if not 0.0 <= random_segments <= 1.0 or hold < 1 or segment % hold:
+            raise ValueError(
+                f"need random_segments in [0, 1] and a segment that is a multiple of hold >= 1, "
+                f"got {random_segments}, segment {segment}, hold {hold}"
+            )
         self._make = partial(ShoreFollowingController, robot, angles, target_speed=target_speed)
         self._controllers: list = []
         self.random_segments, self.segment = random_segments, segment
-        self.action_noise = action_noise
+        self.action_noise, self.hold = action_noise, hold
         self._rng = np.random.default_rng(seed)
-        self._steps: list[int] = []
-        self._held: list[np.ndarray | None] = []
+        self._steps: list[int] = []  # per env: steps since its episode began
+        self._held: list[np.ndarray | None] = []  # per env: its segment's random action
+        self._last = np.zeros((0, 2), dtype=np.float32)  # per env: the action being held
 
-    def _random_override(self, i: int, is_init: bool) -> np.ndarray | None:
-        """The held random action of env ``i`` for this step, or None (follow the controller)."""
-        if is_init:
-            self._steps[i] = 0
-        if self._steps[i] % self.segment == 0:
-            random = self._rng.random() < self.random_segments
-            self._held[i] = self._rng.uniform(-1, 1, 2).astype(np.float32) if random else None
-        self._steps[i] += 1
-        return self._held[i]
+    def _decide(self, i: int, laser: np.ndarray, proprio: np.ndarray) -> np.ndarray:
+        """Env ``i``'s action at a decision: the controller's, with noise, or the segment's
+        held random action."""
+        action = self._controllers[i].act(laser, proprio)
+        if self.action_noise > 0:
+            noise = self._rng.normal(0.0, self.action_noise, 2)
+            action = np.clip(action + noise, -1.0, 1.0)
+        if self.random_segments > 0:
+            if self._steps[i] % self.segment == 0:
+                random = self._rng.random() < self.random_segments
+                self._held[i] = self._rng.uniform(-1, 1, 2).astype(np.float32) if random else None
+            if self._held[i] is not None:
+                action = self._held[i]
+        return action
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         laser = td["laser"].reshape(-1, td["laser"].shape[-1]).cpu().numpy()
@@ -121,18 +133,16 @@ class ScriptedPolicy(TensorDictModuleBase):
             self._controllers.append(self._make())
             self._steps.append(0)
             self._held.append(None)
-        actions = np.empty((len(laser), 2), dtype=np.float32)
-        for i, controller in enumerate(self._controllers[: len(laser)]):
+        if len(self._last) < len(laser):
+            self._last = np.zeros((len(self._controllers), 2), dtype=np.float32)
+        for i in range(len(laser)):
             if is_init[i]:
-                controller.reset()
-            actions[i] = controller.act(laser[i], proprio[i])
-            if self.action_noise > 0:
-                noise = self._rng.normal(0.0, self.action_noise, 2)
-                actions[i] = np.clip(actions[i] + noise, -1.0, 1.0)
-            if self.random_segments > 0:
-                held = self._random_override(i, bool(is_init[i]))
-                if held is not None:
-                    actions[i] = held
+                self._controllers[i].reset()
+                self._steps[i] = 0
+            if self._steps[i] % self.hold == 0:
+                self._last[i] = self._decide(i, laser[i], proprio[i])
+            self._steps[i] += 1
+        actions = self._last[: len(laser)].copy()
         td["action"] = torch.from_numpy(actions).reshape(*td.batch_size, 2).to(td.device)
         return td
 
@@ -143,9 +153,10 @@ def scripted_policy(
     seed: int = 0,
     action_noise: float = 0.0,
     segment: int = HELD_SEGMENT,
+    hold: int = 1,
 ) -> ScriptedPolicy:
     """The scripted controller of ``robot``, for the simulator's beam layout (with random
-    segments: see :class:`ScriptedPolicy`)."""
+    segments and a hold: see :class:`ScriptedPolicy`)."""
     from envs.lidar import beam_angles
 
     return ScriptedPolicy(
@@ -156,4 +167,5 @@ def scripted_policy(
         segment=segment,
         seed=seed,
         action_noise=action_noise,
+        hold=hold,
     )

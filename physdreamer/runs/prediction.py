@@ -3,9 +3,10 @@
 Fresh test sequences are collected with a controller (``pretrain.policy``'s choices) on random
 lakes of a seed no training run starts from; the slot filters ``observed`` steps, then predicts
 the rest from the actions alone (:func:`physdreamer.agent.predict_open_loop`), against constant
-velocity (the last observed ``x`` held). :func:`predict_runs` writes each run's errors into its
-folder before ``mode=report`` reads them (Fig. 2); ``tests/bench/dynamics_prediction.py`` uses
-the same measures.
+velocity (the last observed ``x`` held). Steps are the agent's: with an action repeat k the
+controller holds each action k env steps and a step is a decision. :func:`predict_runs` writes
+each run's errors into its folder before ``mode=report`` reads them (Fig. 2);
+``tests/bench/dynamics_prediction.py`` uses the same measures.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from physdreamer.runs.pretrain import collect
 from physdreamer.runs.replay import sample_slices
 
 #: the lake seed of each test policy's sequences (training runs draw theirs from seed 0, 1, ...)
-TEST_SEEDS = {"scripted": 101, "noisy": 102, "random": 103, "mixed": 104}
+TEST_SEEDS = {"scripted": 101, "noisy": 102, "random": 103, "mixed": 104, "held": 105}
 OBSERVED, HORIZON = 5, 45  # the paper's Fig. 2: 5 steps filtered, 45 predicted
 #: below this constant-velocity error (e.g. the Husky's lateral v, always 0) a ratio says nothing
 MIN_CONSTANT_ERROR = 0.01
@@ -47,17 +48,25 @@ def fresh_sequences(
     """``[sequences, length]`` slices of fresh data of ``policy`` on ``cfg.robot`` under
     ``cfg.perturbation``, on random lakes of seed ``TEST_SEEDS[policy]``; the replay is
     written into ``folder`` (which must not hold one). ``steps``: env steps collected (default:
-    whole episodes, at least ``sequences * length``)."""
+    whole episodes, at least ``sequences * length`` agent steps)."""
+    repeat = action_repeat(cfg)
     if steps is None:
-        steps = EPISODE_STEPS * max(1, math.ceil(sequences * length / EPISODE_STEPS))
+        steps = EPISODE_STEPS * max(1, math.ceil(sequences * length * repeat / EPISODE_STEPS))
     seed = TEST_SEEDS[policy]
-    test_cfg = OmegaConf.merge(
-        cfg, {"pretrain": {"policy": policy, "action_noise": 0.0}, "seed": seed}
-    )
+    test_cfg = OmegaConf.merge(cfg, {
+        "pretrain": {"policy": policy, "action_noise": 0.0},
+        "agent": {"model": {"action_repeat": repeat}},
+        "seed": seed,
+    })
     test_cfg.progress = False
     replay = collect(test_cfg, Path(folder), steps, sequences, length)
     torch.manual_seed(seed)
     return sample_slices(replay)
+
+
+def action_repeat(cfg: DictConfig) -> int:
+    """The agent's action repeat in a run's config (1 in runs older than the option)."""
+    return int(OmegaConf.select(cfg, "agent.model.action_repeat", default=1))
 
 
 def error_ratios(errors: dict[str, float]) -> dict[str, float]:
@@ -128,12 +137,11 @@ def predict_runs(report: DictConfig) -> int:
         for run in chosen:
             path = run.path / prediction_file(policy)
             path.unlink(missing_ok=True)  # never a stale one from an earlier checkpoint
-            repeat = OmegaConf.select(run.cfg, "agent.model.action_repeat", default=1)
-            if repeat != 1:  # the test policies change their action every env step
-                print(f"[report] Fig. 2 skips {run.path}: its slot steps {repeat} env steps at "
-                      "a time (agent.model.action_repeat), the test sequences one")
-                continue
-            key = OmegaConf.to_yaml({"robot": run.cfg.robot, "perturbation": run.cfg.perturbation})
+            key = OmegaConf.to_yaml({
+                "robot": run.cfg.robot,
+                "perturbation": run.cfg.perturbation,
+                "action_repeat": action_repeat(run.cfg),
+            })
             if key not in batches:
                 folder = Path(scratch) / f"test_{len(batches)}"
                 batches[key] = fresh_sequences(run.cfg, policy, folder, sequences=sequences)

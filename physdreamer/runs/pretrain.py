@@ -36,17 +36,26 @@ from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import make_replay, sample_slices, save_replay
 from physdreamer.runs.runtime import progress, seed_everything
 
-#: data-collection policies of ``pretrain.policy`` (None: TorchRL's uniform random policy)
-#: (robot, seed, action noise) -> policy
+#: data-collection policies of ``pretrain.policy``: (robot, seed, action noise, hold) -> policy;
+#: each chooses its action every ``hold`` env steps (the agent's action repeat) and holds it
 POLICIES = {
-    "scripted": lambda robot, seed, noise: scripted_policy(robot, seed=seed, action_noise=noise),
-    "mixed": lambda robot, seed, noise: scripted_policy(
-        robot, random_segments=0.5, seed=seed, action_noise=noise
+    "scripted": lambda robot, seed, noise, hold: scripted_policy(
+        robot, seed=seed, action_noise=noise, hold=hold
     ),
-    "noisy": lambda robot, seed, noise: scripted_policy(robot, action_noise=0.3, seed=seed),
-    "random": lambda robot, seed, noise: None,
+    "mixed": lambda robot, seed, noise, hold: scripted_policy(
+        robot, random_segments=0.5, seed=seed, action_noise=noise, hold=hold
+    ),
+    "noisy": lambda robot, seed, noise, hold: scripted_policy(
+        robot, action_noise=0.3, seed=seed, hold=hold
+    ),
+    # a uniform random action at every decision
+    "random": lambda robot, seed, noise, hold: scripted_policy(
+        robot, random_segments=1.0, segment=hold, seed=seed, hold=hold
+    ),
     # task-agnostic excitation: every 25-step segment a held uniform random action
-    "held": lambda robot, seed, noise: scripted_policy(robot, random_segments=1.0, seed=seed),
+    "held": lambda robot, seed, noise, hold: scripted_policy(
+        robot, random_segments=1.0, seed=seed, hold=hold
+    ),
 }
 
 
@@ -55,12 +64,15 @@ def collect(cfg: DictConfig, folder: Path, steps: int, batch_size: int, seq_len:
     ``cfg.robot``, on random lakes drawn from ``cfg.seed``, stored at the agent's rate
     (:func:`~physdreamer.runs.collection.agent_steps`)."""
     replay = make_replay(folder, max(steps, seq_len), seq_len, batch_size)
-    policy = POLICIES[str(cfg.pretrain.policy)](cfg.robot, cfg.seed, cfg.pretrain.action_noise)
+    repeat = cfg.agent.model.action_repeat
+    policy = POLICIES[str(cfg.pretrain.policy)](
+        cfg.robot, cfg.seed, cfg.pretrain.action_noise, repeat
+    )
     env_fn = partial(make_env, cfg.robot, cfg.perturbation, seed=cfg.seed)
     collector = Collector(env_fn, policy, frames_per_batch=500, total_frames=steps)
     bar = progress(steps, f"collect ({cfg.pretrain.policy})", cfg.progress)
     for batch in collector:
-        replay.extend(agent_steps(batch, cfg.agent.model.action_repeat).reshape(-1))
+        replay.extend(agent_steps(batch, repeat).reshape(-1))
         bar.update(batch.numel())
     collector.shutdown()
     bar.close()
