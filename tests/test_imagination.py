@@ -193,3 +193,25 @@ def test_the_reinforce_term_brings_the_critic_to_an_actor_without_its_slope(sim_
     without = actor_gradient(agent, latents)
     perturb_critic(agent)
     assert torch.equal(without, actor_gradient(agent, latents))
+
+
+def test_the_mean_penalty_brings_a_saturated_actor_back_from_the_bound(sim_batch):
+    """An actor whose pre-tanh mean sits far beyond the bound gets no gradient through ``tanh``;
+    ``actor_mean_penalty`` pulls it back and logs the share of saturated means."""
+    agent = make_agent("physdreamer", "analytic", actor="bounded_normal", actor_mean_penalty=1.0)
+    with torch.no_grad():
+        agent.actor.net[-1].bias[0] = -7.0  # the left thruster's mean: tanh(-7) = -1
+    latents = agent.world_model.observe(sim_batch(batch=2, length=6)).detach()
+
+    def bias_gradient() -> tuple[torch.Tensor, dict]:
+        _, actor_loss, _ = agent.losses()
+        torch.manual_seed(0)
+        losses = actor_loss(latents)[0]
+        return torch.autograd.grad(losses["loss_actor"], agent.actor.net[-1].bias)[0], losses
+
+    grad, losses = bias_gradient()
+    assert losses["actor_saturated"] >= 0.5  # every left-thruster mean, half of all
+    assert grad[0] < -1.0  # descent raises the mean back towards the bound
+    agent.actor_mean_penalty = 0.0
+    grad, losses = bias_gradient()
+    assert abs(grad[0]) < 1e-3 and "actor_saturated" not in losses

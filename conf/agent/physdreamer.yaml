@@ -51,6 +51,7 @@ model:
   slow_value_rate: 0.02         # EMA rate of a slow value target (0: none)
   value_gradient: true          # the actor's gradient also flows through the values in its return (v1)
   reinforce_scale: 0.0          # weight of a REINFORCE term, the critic as baseline (0: none, v1)
+  actor_mean_penalty: 0.0       # weight of a penalty on the actor's pre-tanh mean beyond |m| = 2 (0: none, v1)
   explore_noise: 0.0            # Gaussian action noise while collecting (Dreamer v1: 0.3)
   explore_scale: 0.0            # weight of the ensemble-disagreement bonus (Plan2Explore) in imagination (0: none)
   explore_anneal_updates: 0     # updates over which that weight falls linearly to 0 (0: constant)

@@ -47,7 +47,8 @@ class _Agent(nn.Module):
     the actor's gradient also flows through the critic's values in its return (v1: yes; see
     :class:`~physdreamer.agent.losses.ActorLoss`). ``reinforce_scale``: the weight of a
     REINFORCE term with the critic as baseline in the actor's objective (0: none, v1).
-    ``explore_scale``: the
+    ``actor_mean_penalty``: the weight of the actor's pre-tanh mean penalty beyond ``|m| = 2``
+    (0: none, v1; see :class:`~physdreamer.agent.losses.ActorLoss`). ``explore_scale``: the
     weight of Plan2Explore's ensemble-disagreement bonus in the imagined reward
     (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none), annealed to 0 over
     ``explore_anneal_updates`` updates (0: constant). ``action_repeat``: env steps each
@@ -103,6 +104,7 @@ class _Agent(nn.Module):
         slow_value_rate: float = 0.0,
         value_gradient: bool = True,
         reinforce_scale: float = 0.0,
+        actor_mean_penalty: float = 0.0,
         x_hat_timing: str = "previous",
         explore_noise: float = 0.3,
         explore_scale: float = 0.0,
@@ -119,6 +121,8 @@ class _Agent(nn.Module):
             horizon=horizon,
         )
         _check_rates(gamma, lmbda, slow_value_rate, entropy_scale, explore_noise)
+        if actor_mean_penalty < 0:
+            raise ValueError(f"actor_mean_penalty must be >= 0, got {actor_mean_penalty}")
         _check_heads(reward_head, value_head, distance_overshoot)
         # the world model: encoder, environment RSSM, decoder, reward (and distance) heads
         self.world_model = _world_model(
@@ -159,6 +163,7 @@ class _Agent(nn.Module):
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
         self.value_gradient, self.reinforce_scale = value_gradient, reinforce_scale
+        self.actor_mean_penalty = actor_mean_penalty
         self.action_repeat = action_repeat
 
     @property
@@ -191,6 +196,7 @@ class _Agent(nn.Module):
                 bonus=self.explore,
                 value_gradient=self.value_gradient,
                 reinforce_scale=self.reinforce_scale,
+                mean_penalty=self.actor_mean_penalty,
             ),
             ValueLoss(self.value),
         )

@@ -131,6 +131,11 @@ class _GaussianActor(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
 
+    def squash_input(self, feature: torch.Tensor) -> torch.Tensor:
+        """The mean before the squashing ``tanh`` ``[*B, A]``: where it is large the mode sits
+        at a bound and the gradient through ``tanh`` vanishes."""
+        raise NotImplementedError
+
     def sample(self, feature: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
         """Reparameterised sample ``[*B, A]``; ``noise`` (standard normal, ``[*B, A]``) if given."""
         return self.sample_with_entropy(feature, noise)[0]
@@ -196,6 +201,9 @@ class TanhNormalActor(_GaussianActor):
         """Deterministic action ``tanh(mean)`` ``[*B, A]``."""
         return torch.tanh(self(feature)[0])
 
+    def squash_input(self, feature: torch.Tensor) -> torch.Tensor:
+        return self(feature)[0]
+
 
 class BoundedNormalActor(_GaussianActor):
     """DreamerV3's continuous actor: ``feature [*B, F]`` -> ``Normal(tanh(m), s)`` with
@@ -242,6 +250,9 @@ class BoundedNormalActor(_GaussianActor):
     def mode(self, feature: torch.Tensor) -> torch.Tensor:
         """Deterministic action ``tanh(m)`` ``[*B, A]``."""
         return self(feature)[0]
+
+    def squash_input(self, feature: torch.Tensor) -> torch.Tensor:
+        return self.net(feature)[..., : self.action_dim]
 
 
 _NORMAL_ENTROPY = 0.5 * math.log(2 * math.pi * math.e)

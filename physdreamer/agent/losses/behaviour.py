@@ -17,6 +17,9 @@ from physdreamer.agent.imagination import imagine
 from physdreamer.agent.losses.terms import PercentileScale, lambda_return, parameters_held_out
 from physdreamer.agent.world_model import WorldModel
 
+#: ``|m|`` beyond which the actor's pre-tanh mean is penalised (``ActorLoss.mean_penalty``)
+MEAN_BOUND = 2.0
+
 
 class ActorLoss(LossModule):
     """Actor objective through imagined trajectories: ``-mean(discount * R_lambda / S) -
@@ -42,7 +45,13 @@ class ActorLoss(LossModule):
     without its slope. ``return_scale`` (a :class:`PercentileScale`), if given,
     divides ``R`` by DreamerV3's ``max(1, P95 - P5)``. ``bonus`` (a :class:`Disagreement`), if
     given, adds its novelty bonus of each imagined transition (from ``s_i`` with the action
-    taken there) to the reward of ``s_i``. The world model (dynamics slot included)
+    taken there) to the reward of ``s_i``. ``mean_penalty`` > 0 adds ``mean_penalty *
+    mean(relu(|m| - MEAN_BOUND)^2)`` over the actor's pre-``tanh`` means ``m`` at the imagined
+    latents: beyond ``|m| = 2`` (a mode of 0.96) ``tanh`` is flat, so a mean pushed there early
+    (by an untrained critic's slope) gets no gradient back and the actor stays at the bound
+    (docs/experiments/actor-saturation.md); the penalty holds it where the objective's gradient
+    still reaches it, and ``actor_saturated`` logs the share of means beyond. The world model
+    (dynamics slot included)
     is held out of the graph: gradients flow through it and none lands in it. The value head is
     not held out, so that :class:`ValueLoss` reuses its raw outputs instead of running it again:
     differentiate ``loss_actor`` w.r.t. the actor's parameters only (the learner does, with
@@ -81,6 +90,7 @@ class ActorLoss(LossModule):
         bonus: Disagreement | None = None,
         value_gradient: bool = True,
         reinforce_scale: float = 0.0,
+        mean_penalty: float = 0.0,
     ) -> None:
         super().__init__()
         if start_temperature is not None and (imagine_subsample is None or start_temperature <= 0):
@@ -98,6 +108,7 @@ class ActorLoss(LossModule):
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.entropy_scale = imagine_subsample, entropy_scale
         self.value_gradient, self.reinforce_scale = value_gradient, reinforce_scale
+        self.mean_penalty = mean_penalty
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -150,8 +161,12 @@ class ActorLoss(LossModule):
         out.set(keys.value, raw_value[:, :-1])
         out.set(keys.lambda_target, returns.detach())
         out.set(keys.discount, discount)
+        loss_actor = -objective.mean()
+        if self.mean_penalty > 0:
+            excess = (self.actor.squash_input(feature.detach()).abs() - MEAN_BOUND).clamp_min(0)
+            loss_actor = loss_actor + self.mean_penalty * excess.square().mean()
         losses = TensorDict(
-            loss_actor=-objective.mean(),
+            loss_actor=loss_actor,
             actor_entropy=entropy.detach().mean(),
             return_scale=torch.as_tensor(scale).detach(),
             imagined_reward=reward.detach().mean(),
@@ -159,6 +174,8 @@ class ActorLoss(LossModule):
         )
         if bonus is not None:
             losses["explore_bonus"] = bonus.detach().mean()
+        if self.mean_penalty > 0:
+            losses["actor_saturated"] = (excess > 0).float().mean().detach()
         return losses, out
 
     def _reinforce(self, trajectory, reward, value, returns, scale) -> torch.Tensor:
