@@ -215,3 +215,5 @@ def test_the_mean_penalty_brings_a_saturated_actor_back_from_the_bound(sim_batch
     agent.actor_mean_penalty = 0.0
     grad, losses = bias_gradient()
     assert abs(grad[0]) < 1e-3 and "actor_saturated" not in losses
+    with pytest.raises(ValueError, match="weights must be >= 0, got {'actor_mean_penalty'"):
+        make_agent("physdreamer", "analytic", actor_mean_penalty=-1.0)

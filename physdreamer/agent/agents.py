@@ -38,25 +38,17 @@ class _Agent(nn.Module):
     """World model + actor + value, with their losses and the acting policy.
 
     Every size and option is a keyword (``conf/agent/physdreamer.yaml`` lists them all, with the
-    values the default trains; the defaults here are the paper's / Dreamer v1's, as
-    ``experiment=paper`` sets them). The robust alternatives (``heads.py``,
-    :class:`~physdreamer.agent.models.BoundedNormalActor`,
-    :class:`~physdreamer.agent.losses.KLOptions`, ``return_norm``, ``slow_value_rate``,
-    ``entropy_scale``) are one override away. ``slow_value_rate``: EMA rate of a slow copy of
-    the value that supplies the lambda-return targets (0: none, v1). ``value_gradient``: whether
-    the actor's gradient also flows through the critic's values in its return (v1: yes; see
-    :class:`~physdreamer.agent.losses.ActorLoss`). ``reinforce_scale``: the weight of a
-    REINFORCE term with the critic as baseline in the actor's objective (0: none, v1).
-    ``actor_mean_penalty``: the weight of the actor's pre-tanh mean penalty beyond ``|m| = 2``
-    (0: none, v1; see :class:`~physdreamer.agent.losses.ActorLoss`). ``explore_scale``: the
-    weight of Plan2Explore's ensemble-disagreement bonus in the imagined reward
-    (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none), annealed to 0 over
-    ``explore_anneal_updates`` updates (0: constant). ``action_repeat``: env steps each
-    decision is held; the world model, imagination and the λ-return then run at that coarser
+    values the default trains and what each does; the defaults here are the paper's / Dreamer
+    v1's, as ``experiment=paper`` sets them). The options of the actor's objective
+    (``value_gradient``, ``reinforce_scale``, ``actor_mean_penalty``, ``entropy_scale``, the
+    return scale and the slow value) are :class:`~physdreamer.agent.losses.ActorLoss`'s;
+    ``explore_scale`` / ``explore_anneal_updates`` weight Plan2Explore's disagreement bonus
+    (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none). ``action_repeat``: env
+    steps each decision is held; the world model, imagination and the λ-return run at that
     step (the replay stores one step per decision: ``physdreamer.runs.collection.agent_steps``).
-    The constructor builds, in
-    this order, the world model (:func:`_world_model`), the actor and the value; the remaining
-    keywords configure the losses (:meth:`losses`) and the acting policy (:meth:`policy`).
+    The constructor builds, in this order, the world model (:func:`_world_model`), the actor
+    and the value; the remaining keywords configure the losses (:meth:`losses`) and the acting
+    policy (:meth:`policy`).
     """
 
     def __init__(
@@ -120,9 +112,9 @@ class _Agent(nn.Module):
             reward_units=reward_units, value_units=value_units, actor_units=actor_units,
             horizon=horizon,
         )
-        _check_rates(gamma, lmbda, slow_value_rate, entropy_scale, explore_noise)
-        if actor_mean_penalty < 0:
-            raise ValueError(f"actor_mean_penalty must be >= 0, got {actor_mean_penalty}")
+        _check_rates(gamma, lmbda, slow_value_rate)
+        _check_weights(entropy_scale=entropy_scale, explore_noise=explore_noise,
+                       actor_mean_penalty=actor_mean_penalty)
         _check_heads(reward_head, value_head, distance_overshoot)
         # the world model: encoder, environment RSSM, decoder, reward (and distance) heads
         self.world_model = _world_model(
@@ -328,16 +320,18 @@ def _check_sizes(**sizes: int) -> None:
         raise ValueError(f"sizes must be positive integers, got {bad}")
 
 
-def _check_rates(
-    gamma: float, lmbda: float, slow_value_rate: float, entropy_scale: float, explore_noise: float
-) -> None:
-    if not (0 < gamma <= 1 and 0 <= lmbda <= 1):
-        raise ValueError(f"need 0 < gamma <= 1 and 0 <= lmbda <= 1, got {gamma}, {lmbda}")
-    if not 0 <= slow_value_rate <= 1 or not (entropy_scale >= 0 and explore_noise >= 0):
+def _check_rates(gamma: float, lmbda: float, slow_value_rate: float) -> None:
+    if not (0 < gamma <= 1 and 0 <= lmbda <= 1 and 0 <= slow_value_rate <= 1):
         raise ValueError(
-            f"need slow_value_rate in [0, 1] and entropy_scale, explore_noise >= 0; got "
-            f"{slow_value_rate}, {entropy_scale}, {explore_noise}"
+            f"need 0 < gamma <= 1 and lmbda, slow_value_rate in [0, 1], got {gamma}, {lmbda}, "
+            f"{slow_value_rate}"
         )
+
+
+def _check_weights(**weights: float) -> None:
+    bad = {k: v for k, v in weights.items() if not v >= 0}
+    if bad:
+        raise ValueError(f"weights must be >= 0, got {bad}")
 
 
 def _check_heads(reward_head: str, value_head: str, distance_overshoot: int) -> None:
