@@ -1,0 +1,4 @@
+- seed=0
+- threads=1
+- progress=false
+- agent.model.actor_mean_penalty=1.0
