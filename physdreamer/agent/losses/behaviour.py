@@ -51,10 +51,9 @@ class ActorLoss(LossModule):
     (by an untrained critic's slope) gets no gradient back and the actor stays at the bound
     (docs/experiments/actor-saturation.md); the penalty holds it where the objective's gradient
     still reaches it, and ``actor_saturated`` logs the share of means beyond. The world model
-    (dynamics slot included)
-    is held out of the graph: gradients flow through it and none lands in it. The value head is
-    not held out, so that :class:`ValueLoss` reuses its raw outputs instead of running it again:
-    differentiate ``loss_actor`` w.r.t. the actor's parameters only (the learner does, with
+    (dynamics slot included) is held out of the graph: gradients flow through it and none lands
+    in it. The value head is not held out, so that :class:`ValueLoss` reuses its raw outputs
+    instead of running it again: differentiate ``loss_actor`` w.r.t. the actor's parameters only (the learner does, with
     ``torch.autograd.grad``). Returns ``(losses, trajectory [N, H - 1])`` with ``"feature"``,
     ``"reward"`` (predicted), ``"state_value"`` (the value head's raw output, attached),
     ``"lambda_target"`` and ``"discount"``; the losses also hold two diagnostics of the critic:
