@@ -53,12 +53,12 @@ class ActorLoss(LossModule):
     still reaches it, and ``actor_saturated`` logs the share of means beyond. The world model
     (dynamics slot included) is held out of the graph: gradients flow through it and none lands
     in it. The value head is not held out, so that :class:`ValueLoss` reuses its raw outputs
-    instead of running it again: differentiate ``loss_actor`` w.r.t. the actor's parameters only (the learner does, with
-    ``torch.autograd.grad``). Returns ``(losses, trajectory [N, H - 1])`` with ``"feature"``,
-    ``"reward"`` (predicted), ``"state_value"`` (the value head's raw output, attached),
-    ``"lambda_target"`` and ``"discount"``; the losses also hold two diagnostics of the critic:
-    ``imagined_reward`` (mean) and ``value_spread`` (the std of the values of the starts: near
-    0, the value tells no state from another).
+    instead of running it again: differentiate ``loss_actor`` w.r.t. the actor's parameters
+    only (the learner does, with ``torch.autograd.grad``). Returns ``(losses, trajectory
+    [N, H - 1])`` with ``"feature"``, ``"reward"`` (predicted), ``"state_value"`` (the value
+    head's raw output, attached), ``"lambda_target"`` and ``"discount"``; the losses also hold
+    two diagnostics of the critic: ``imagined_reward`` (mean) and ``value_spread`` (the std of
+    the values of the starts: near 0, the value tells no state from another).
     """
 
     @dataclass
