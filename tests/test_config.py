@@ -140,14 +140,17 @@ def test_an_action_repeat_needs_whole_decisions_and_held_segments_of_them():
         repeat, "dynamics=frozen", "dynamics.checkpoint=pretrain", "pretrain.policy=mixed"
     ))
     pretraining = ("agent.model.action_repeat=2", "train.prefill_hold=50", "dynamics=frozen")
+    schema.validate(compose_cfg(  # the controller alone has no segments to split
+        *pretraining, "dynamics.checkpoint=pretrain", "pretrain.policy=scripted"
+    ))
     for overrides, message in (
         (("agent.model.action_repeat=3",), "divide the 500-step episode"),
         (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, got 25"),
-        ((*pretraining, "dynamics.checkpoint=pretrain"), "must divide pretrain.policy's 25"),
+        ((*pretraining, "dynamics.checkpoint=pretrain"), "must divide pretrain.policy=held's 25"),
         (
             ("agent.model.action_repeat=2", "train.prefill_hold=50", "experiment=fig5_transfer",
              "seed=0"),
-            "must divide pretrain.policy's 25",
+            "must divide pretrain.policy=held's 25",
         ),
     ):
         with pytest.raises(ValueError, match=message):

@@ -25,6 +25,9 @@ from physdreamer.config.folders import (
 from physdreamer.config.resume import check_resume
 from physdreamer.config.schema import EPISODE_STEPS, HELD_SEGMENT, Mode
 
+#: the pretraining policies with held random segments of HELD_SEGMENT steps
+SEGMENTED_POLICIES = ("held", "mixed")
+
 
 def accepted_kwargs(target: Any) -> dict[str, inspect.Parameter] | None:
     """The keywords ``target`` accepts; a class whose ``__init__`` forwards ``**kwargs`` to its
@@ -215,10 +218,10 @@ def _check_action_repeat(cfg: DictConfig) -> None:
         or (cfg.mode == Mode.transfer_comparison
             and cfg.transfer_comparison.frozen_dynamics == PRETRAIN)
     )
-    if pretrains and HELD_SEGMENT % k:
+    if pretrains and cfg.pretrain.policy in SEGMENTED_POLICIES and HELD_SEGMENT % k:
         raise ValueError(
             f"{name} pretrains on actions held whole decisions, so the repeat must divide "
-            f"pretrain.policy's {HELD_SEGMENT}-step segments"
+            f"pretrain.policy={cfg.pretrain.policy}'s {HELD_SEGMENT}-step segments"
         )
 
 

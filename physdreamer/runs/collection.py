@@ -38,10 +38,10 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
     held = random and (cfg.train.prefill_hold > 1 or mixed)
     policy = agent.policy(explore=True)
     if held:  # the controller with every (mixed: every other) segment a held random action
-        hold = {"segment": cfg.train.prefill_hold} if cfg.train.prefill_hold > 1 else {}
+        segment = {"segment": cfg.train.prefill_hold} if cfg.train.prefill_hold > 1 else {}
         policy = scripted_policy(
             cfg.robot, random_segments=0.5 if mixed else 1.0,
-            seed=cfg.seed + counters["episodes"], hold=cfg.agent.model.action_repeat, **hold,
+            seed=cfg.seed + counters["episodes"], hold=cfg.agent.model.action_repeat, **segment,
         )
     return Collector(
         env_fn,

@@ -108,7 +108,7 @@ class ScriptedPolicy(TensorDictModuleBase):
         self._rng = np.random.default_rng(seed)
         self._steps: list[int] = []  # per env: steps since its episode began
         self._held: list[np.ndarray | None] = []  # per env: its segment's random action
-        self._last = np.zeros((0, 2), dtype=np.float32)  # per env: the action being held
+        self._last: list[np.ndarray] = []  # per env: the action being held
 
     def _decide(self, i: int, laser: np.ndarray, proprio: np.ndarray) -> np.ndarray:
         """Env ``i``'s action at a decision: the controller's, with noise, or the segment's
@@ -133,8 +133,7 @@ class ScriptedPolicy(TensorDictModuleBase):
             self._controllers.append(self._make())
             self._steps.append(0)
             self._held.append(None)
-        if len(self._last) < len(laser):
-            self._last = np.zeros((len(self._controllers), 2), dtype=np.float32)
+            self._last.append(np.zeros(2, dtype=np.float32))
         for i in range(len(laser)):
             if is_init[i]:
                 self._controllers[i].reset()
@@ -142,7 +141,7 @@ class ScriptedPolicy(TensorDictModuleBase):
             if self._steps[i] % self.hold == 0:
                 self._last[i] = self._decide(i, laser[i], proprio[i])
             self._steps[i] += 1
-        actions = self._last[: len(laser)].copy()
+        actions = np.stack(self._last[: len(laser)]).astype(np.float32)
         td["action"] = torch.from_numpy(actions).reshape(*td.batch_size, 2).to(td.device)
         return td
 
