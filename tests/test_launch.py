@@ -270,3 +270,15 @@ def test_pretrain_frozen_transfer_chain(tmp_path: Path, smoke_run: Path):
         f"hydra.run.dir={tmp_path}/other_repeat",
     )
     assert other.returncode != 0 and "must share the step" in other.stderr
+
+
+def test_model_warmup_trains_the_models_alone_before_the_first_full_update(tmp_path):
+    # one prefill episode, then 3 warm-up updates and 4 full ones; another episode, 4 more
+    run = tmp_path / "run"
+    ok(launch("experiment=smoke", "train.model_warmup_updates=3", "train.plots=false",
+              f"hydra.run.dir={run}"))
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["warmup_owed"] == 0
+    logged = {(int(updates), name) for _, updates, name in metric_rows(run)}
+    assert (2, "train/loss_model_reco") in logged and (2, "train/loss_actor") not in logged
+    assert {(4, "train/loss_actor"), (10, "train/loss_actor")} <= logged
+    assert max(updates for updates, _ in logged) == 11

@@ -225,6 +225,19 @@ def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     assert not any(p.requires_grad for p in agent.slow_value.parameters())
 
 
+def test_an_update_without_behaviour_trains_the_models_and_leaves_actor_and_value(sim_batch):
+    torch.manual_seed(0)
+    agent = make_agent("physdreamer", "analytic", **ROBUST)
+    learner = Learner(agent)
+    before = copy.deepcopy(agent.state_dict())
+    metrics = learner.update(sim_batch(batch=2, length=8), behaviour=False)
+    changed = {k for k, v in agent.state_dict().items() if not torch.equal(v, before[k])}
+    assert any(k.startswith("world_model.") for k in changed)
+    assert not any(k.split(".")[0] in ("actor", "value", "slow_value") for k in changed)
+    assert "loss_model_reco" in metrics and "loss_actor" not in metrics
+    assert learner.num_updates == 1
+
+
 def test_range_target_sees_distance_where_the_inverse_does_not(sim_batch):
     agent = make_agent("physdreamer", "analytic", laser_target="range")
     v1 = make_agent("physdreamer", "analytic")

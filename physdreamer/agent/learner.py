@@ -126,18 +126,23 @@ class Learner:
         )
 
     def update(
-        self, batch: TensorDict, dynamics_batches: Callable[[], TensorDict] | None = None
+        self,
+        batch: TensorDict,
+        dynamics_batches: Callable[[], TensorDict] | None = None,
+        behaviour: bool = True,
     ) -> dict[str, float]:
         """One full update on a replay slice ``batch [B, T]``; the scheduled dynamics updates
-        draw from ``dynamics_batches`` (default: ``batch`` again). Returns float metrics:
-        ``loss_*`` of each objective (dynamics ones averaged over its steps, present only on
-        updates that ran them) and ``grad_norm_*``."""
+        draw from ``dynamics_batches`` (default: ``batch`` again); ``behaviour=False``: the
+        models only, no actor or value step (a model warm-up). Returns float metrics: ``loss_*``
+        of each objective (dynamics ones averaged over its steps, present only on updates that
+        ran them) and ``grad_norm_*``."""
         metrics, latents = self.update_world_model(batch)
         if self.dynamics_due():
             metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
-        actor_metrics, trajectory = self.update_actor(latents)
-        metrics.update(actor_metrics)
-        metrics.update(self.update_value(trajectory))
+        if behaviour:
+            actor_metrics, trajectory = self.update_actor(latents)
+            metrics.update(actor_metrics)
+            metrics.update(self.update_value(trajectory))
         return _to_floats(metrics)
 
     def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:

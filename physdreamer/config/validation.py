@@ -101,6 +101,7 @@ _BOUNDS = (
     ("agent.model.action_repeat", 1, True),
     ("train.disk_reserve_mb", 0, True),
     ("train.updates_per_episode", 0, True),
+    ("train.model_warmup_updates", 0, True),
     ("train.eval_every_episodes", 1, True),
     ("train.checkpoint_every_updates", 1, True),
     ("eval.episodes", 1, True),

@@ -37,6 +37,8 @@ from physdreamer.runs.runtime import GracefulStop, progress, seed_everything, to
 
 #: the lake seed offset of the evaluations during training
 EVAL_SEED = 10_000
+#: the work an update can owe, in the order it is done: the models' warm-up, then full updates
+OWED = ("warmup_owed", "updates_owed")
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
@@ -94,7 +96,7 @@ class Training:
         self.meta = checkpoint_meta(cfg)
         self.counters = {
             "env_steps": 0, "episodes": 0, "metrics_rows": 0, "wall_s": 0,
-            "updates_owed": 0, "eval_owed": 0, "eval_updates": 0,
+            "updates_owed": 0, "warmup_owed": 0, "eval_owed": 0, "eval_updates": 0,
         }
         if run.checkpoint.exists():
             # before loading, so that a changed size is named as the setting, not as a shape
@@ -144,16 +146,20 @@ class Training:
 
     def store(self, batch: TensorDictBase) -> None:
         """Put the collected ``batch`` into the replay and count the work it calls for: after
-        the prefill ``train.updates_per_episode`` updates per 500 steps, and an evaluation
-        every ``train.eval_every_episodes`` episodes and at the end."""
+        the prefill ``train.model_warmup_updates`` of the models alone, then
+        ``train.updates_per_episode`` updates per 500 steps, and an evaluation every
+        ``train.eval_every_episodes`` episodes and at the end."""
         t = self.cfg.train
         check_free_space(self.run, t.disk_reserve_mb)
         steps = agent_steps(batch.exclude(*RECURRENT_KEYS), self.agent.action_repeat)
         self.replay.extend(steps.reshape(-1).cpu())
+        prefill = t.prefill_episodes * EPISODE_STEPS
+        if self.counters["env_steps"] < prefill <= self.counters["env_steps"] + batch.numel():
+            self.counters["warmup_owed"] = t.model_warmup_updates
         self.counters["env_steps"] += batch.numel()
         self.counters["episodes"] += int(batch["next", "done"].sum())
         self.log(collection_metrics(batch) | self.coverage.update(batch))
-        if self.counters["env_steps"] >= t.prefill_episodes * EPISODE_STEPS:
+        if self.counters["env_steps"] >= prefill:
             owed = round(t.updates_per_episode * batch.numel() / EPISODE_STEPS)
             self.counters["updates_owed"] += owed
         due = self.counters["episodes"] % t.eval_every_episodes == 0
@@ -161,15 +167,21 @@ class Training:
 
     def update(self, stop: GracefulStop) -> None:
         """The owed updates of the learner (world model, the dynamics on its schedule, the
-        actor and value on imagined trajectories), each on a replayed batch; every
-        ``train.checkpoint_every_updates`` the training metrics and a checkpoint."""
+        actor and value on imagined trajectories; the warm-up's without actor and value), each
+        on a replayed batch; every ``train.checkpoint_every_updates`` the training metrics and a
+        checkpoint."""
         with torch_threads(self.cfg.threads):
-            while self.counters["updates_owed"] > 0 and not stop.requested:
+            while not stop.requested:
+                owed = next((k for k in OWED if self.counters.get(k, 0) > 0), None)
+                if owed is None:
+                    break
                 with self.timer("sample"):
                     batch = self.batch()
                 with self.timer("update"):
-                    metrics = self.learner.update(batch, dynamics_batches=self.batch)
-                self.counters["updates_owed"] -= 1
+                    metrics = self.learner.update(
+                        batch, dynamics_batches=self.batch, behaviour=owed == "updates_owed"
+                    )
+                self.counters[owed] -= 1
                 if self.learner.num_updates % self.cfg.train.checkpoint_every_updates == 0:
                     self.log({f"train/{k}": v for k, v in metrics.items()})
                     self.checkpoint()
