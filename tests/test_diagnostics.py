@@ -1,14 +1,18 @@
-"""The run diagnostics: which collected steps count as cruising on the line, and the phase
-timer that keeps counting across a resume (its seconds live in the checkpointed counters)."""
+"""The run diagnostics: which collected steps count as cruising on the line, the phase timer
+that keeps counting across a resume (its seconds live in the checkpointed counters), and the
+evaluation's summary that tells spinning in place from standing."""
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 
 from physdreamer.runs.diagnostics import Coverage, PhaseTimer, cruising
+from physdreamer.runs.evaluate import summarize
 
 
 def _batch(distance: list[float], speed: list[float]) -> TensorDict:
@@ -50,3 +54,15 @@ def test_the_phase_timer_accumulates_into_the_counters_it_was_given():
     assert metrics["time/update_s"] == counters["update_s"]
     assert metrics["time/update_share"] == counters["update_s"] / 10.0
     assert timer.metrics(wall_s=0)["time/update_share"] == 0.0
+
+
+def test_the_evaluation_summary_tells_spinning_in_place_from_standing():
+    steps = 20
+    arrays = {k: np.zeros((2, steps)) for k in ("reward", "reward_distance", "reward_velocity")}
+    arrays |= {"distance_error": np.zeros((2, steps)), "collision": np.zeros((2, steps))}
+    proprio = np.zeros((2, steps, 3))
+    proprio[0, :, 2] = np.where(np.arange(steps) < 5, 0.0, -1.2)  # spins after the warm-up
+    arrays["proprio"] = proprio
+    summary = summarize(arrays, warmup=5)
+    assert summary["forward_speed_mean"] == 0.0
+    assert summary["yaw_rate_abs_mean"] == pytest.approx(0.6)  # |r| 1.2 and 0

@@ -74,6 +74,7 @@ LABELS: dict[str, Label] = {
     "eval/reward_mean": Label("reward", "mean per step"),
     "eval/distance_error_mean": Label("distance error to the line", "m"),
     "eval/forward_speed_mean": Label("forward speed", "m/s"),
+    "eval/yaw_rate_abs_mean": Label("|yaw rate|", "rad/s"),
     "eval/collisions": Label("collisions", "per evaluation"),
     "collect/reward_distance": Label("r_distance while collecting", "mean per step"),
     "collect/reward_velocity": Label("r_velocity while collecting", "mean per step"),

@@ -45,7 +45,8 @@ def episode_arrays(rollout: TensorDict, target_distance: float = 10.0) -> dict[s
 
 def summarize(arrays: dict[str, np.ndarray], warmup: int) -> dict[str, float]:
     """Mean, std, q10, q90 of each reward component over steps after ``warmup``; mean |distance
-    error|, mean forward speed, collision steps."""
+    error|, mean forward speed, mean |yaw rate| (high with a low speed: spinning in place),
+    collision steps."""
     out = {}
     for k in COMPONENTS:
         v = arrays[k][:, warmup:].ravel()
@@ -57,6 +58,7 @@ def summarize(arrays: dict[str, np.ndarray], warmup: int) -> dict[str, float]:
         }
     out["distance_error_mean"] = arrays["distance_error"][:, warmup:].mean()
     out["forward_speed_mean"] = arrays["proprio"][:, warmup:, 0].mean()
+    out["yaw_rate_abs_mean"] = np.abs(arrays["proprio"][:, warmup:, 2]).mean()
     out["collisions"] = arrays["collision"].sum()
     return {k: float(v) for k, v in out.items()}
 
