@@ -112,7 +112,7 @@ class TrainConf:
     prefill_policy: str = "random"
     disk_reserve_mb: int = 256  # stop (checkpoint intact) before a write leaves less free
     updates_per_episode: int = 100  # train ratio: updates per 500 collected steps (paper: 100)
-    model_warmup_updates: int = 0  # updates of the models alone after the prefill (0: none, v1)
+    model_warmup_updates: int = 0  # updates of the models alone after the prefill (0: none)
     batch_size: int = 16
     seq_len: int = 50
     replay_capacity: int = 1_000_000
