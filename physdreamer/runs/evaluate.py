@@ -97,10 +97,11 @@ def evaluation_env(cfg: DictConfig, agent, seed: int, **overrides):
     )
 
 
-def run_evaluation(
-    cfg: DictConfig, agent, run: Run, tag: str, seed: int, **overrides
+def evaluate_agent(
+    cfg: DictConfig, agent, seed: int, save_to: str | Path | None = None, **overrides
 ) -> dict[str, float]:
-    """``cfg.eval``'s protocol on :func:`evaluation_env`, saved as ``eval/<tag>.npz``."""
+    """``cfg.eval``'s protocol for ``agent``'s mode on :func:`evaluation_env` (one thread);
+    the summary of :func:`summarize`, the per-step arrays saved to ``save_to`` if given."""
     env = evaluation_env(cfg, agent, seed, **overrides)
     with torch_threads(1):
         stats = evaluate(
@@ -109,7 +110,15 @@ def run_evaluation(
             episodes=cfg.eval.episodes,
             max_steps=cfg.eval.max_steps,
             warmup=cfg.eval.warmup,
-            save_to=run.evals / f"{tag}.npz",
+            save_to=save_to,
         )
     env.close()
+    return stats
+
+
+def run_evaluation(
+    cfg: DictConfig, agent, run: Run, tag: str, seed: int, **overrides
+) -> dict[str, float]:
+    """:func:`evaluate_agent`, saved as ``eval/<tag>.npz``, its keys as ``eval/<key>``."""
+    stats = evaluate_agent(cfg, agent, seed, save_to=run.evals / f"{tag}.npz", **overrides)
     return {f"eval/{k}": v for k, v in stats.items()}

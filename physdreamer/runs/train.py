@@ -172,7 +172,7 @@ class Training:
         checkpoint."""
         with torch_threads(self.cfg.threads):
             while not stop.requested:
-                owed = next((k for k in OWED if self.counters.get(k, 0) > 0), None)
+                owed = next((k for k in OWED if self.counters[k] > 0), None)
                 if owed is None:
                     break
                 with self.timer("sample"):

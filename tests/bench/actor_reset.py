@@ -20,11 +20,11 @@ import torch
 
 from physdreamer.config import run_folder_config
 from physdreamer.results.folders import effective_config
-from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta
-from physdreamer.runs.checkpoint import load_checkpoint
-from physdreamer.runs.evaluate import evaluate, evaluation_env
+from physdreamer.runs.build import build_agent, build_learner, trained_agent
+from physdreamer.runs.evaluate import evaluate_agent
 from physdreamer.runs.replay import reopen_replay, sample_slices
 from physdreamer.runs.run import Run
+from physdreamer.runs.train import EVAL_SEED
 
 #: the modules a reset draws afresh
 BEHAVIOUR = ("actor", "value", "slow_value")
@@ -44,12 +44,7 @@ def fresh_behaviour(agent: torch.nn.Module, cfg, seed: int) -> torch.nn.Module:
 
 def score(cfg, agent) -> tuple[float, float]:
     """The training evaluation's mean r_distance and r_velocity of ``agent``'s mode."""
-    env = evaluation_env(cfg, agent, cfg.seed + 10_000)
-    summary = evaluate(
-        env, agent.policy(explore=False), episodes=cfg.eval.episodes,
-        max_steps=cfg.eval.max_steps, warmup=cfg.eval.warmup,
-    )
-    env.close()
+    summary = evaluate_agent(cfg, agent, cfg.seed + EVAL_SEED)
     return summary["reward_distance_mean"], summary["reward_velocity_mean"]
 
 
@@ -63,18 +58,13 @@ def main() -> None:
     torch.set_num_threads(1)
     run = Run(args.run_dir)
     cfg = effective_config(run_folder_config(run.root))
-    agent = build_agent(cfg)
-    counters = load_checkpoint(
-        run.checkpoint, modules={"agent": agent}, expected_meta=checkpoint_meta(cfg),
-        restore_rng=False,
-    )["counters"]
+    agent = trained_agent(cfg, run.checkpoint)
     t = cfg.train
     replay = reopen_replay(run.replay, t.replay_capacity, t.seq_len, t.batch_size)
     pairs = {"the run's actor and value": agent,
              "fresh actor and value": fresh_behaviour(agent, cfg, args.seed)}
     learners = {name: build_learner(cfg, a) for name, a in pairs.items()}
-    print(f"{run.root}: {counters['env_steps']} env steps, {len(replay)} replay steps; the "
-          f"world model fixed")
+    print(f"{run.root}: {len(replay)} replay steps; the world model fixed")
     print("| updates | " + " | ".join(f"{name}: r_distance / r_velocity" for name in pairs) + " |")
     print("|---|" + "---|" * len(pairs))
     for step in range(args.updates + 1):
@@ -85,10 +75,9 @@ def main() -> None:
         if step == args.updates:
             break
         torch.manual_seed(args.seed + step)
-        batch = sample_slices(replay)
+        with torch.no_grad():  # one world model: the same starts for both pairs
+            _, latents = learners["fresh actor and value"].world_model_loss(sample_slices(replay))
         for learner in learners.values():
-            with torch.no_grad():
-                _, latents = learner.world_model_loss(batch)
             _, trajectory = learner.update_actor(latents)
             learner.update_value(trajectory)
 
