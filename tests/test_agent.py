@@ -24,12 +24,12 @@ def make_env(agent, robot: str, **kwargs) -> TransformedEnv:
     return env
 
 
-def collect_episodes(agent, frames: int, episode_steps: int):
-    """``frames`` steps of the agent's exploring policy in a Heron ``Collector``, episodes of
-    ``episode_steps``."""
+def collect_episodes(agent, frames: int, episode_steps: int, explore: bool = True):
+    """``frames`` steps of the agent's exploring (or, ``explore=False``, deterministic) policy
+    in a Heron ``Collector``, episodes of ``episode_steps``."""
     collector = Collector(
         lambda: make_env(agent, "heron", max_episode_steps=episode_steps),
-        agent.policy(explore=True),
+        agent.policy(explore=explore),
         frames_per_batch=frames,
         total_frames=frames,
     )

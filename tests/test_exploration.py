@@ -1,11 +1,14 @@
 """The exploration bonus (Plan2Explore's ensemble disagreement): members agree where they were
 trained and disagree elsewhere, the bonus anneals, and the batched ensemble equals its members
-evaluated one by one."""
+evaluated one by one. The acting policy's held random segments (ez-greedy): each holds one
+uniform random action for its decisions, restarts at a reset, and the filter reads it."""
 
 from __future__ import annotations
 
 import pytest
 import torch
+from conftest import make_agent
+from test_agent import collect_episodes
 
 from physdreamer.agent.exploration import Disagreement, Ensemble
 
@@ -89,3 +92,35 @@ def test_the_learner_trains_the_ensemble_and_the_actor_sees_its_bonus(kind, sim_
     assert metrics["loss_explore"] > 0 and metrics["explore_bonus"] > 0
     assert any(not torch.equal(b, p) for b, p in zip(before, agent.explore.parameters(),
                                                         strict=True))
+
+
+def test_random_segments_hold_one_random_action_each_and_restart_at_a_reset(tmp_path):
+    torch.manual_seed(0)
+    # decisions every 4 env steps; each segment 8 env steps = 2 decisions; one always starts
+    agent = make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4,
+                       explore_segments=1.0, explore_segment_steps=8)
+    data = collect_episodes(agent, 20, episode_steps=10)
+    action = data["action"]
+    # episode 1: decisions 0, 4 (segment A), 8 (segment B); episode 2 restarts at step 10
+    for block in (slice(0, 8), slice(8, 10), slice(10, 18), slice(18, 20)):
+        assert (action[block] == action[block.start]).all(), block
+    assert len({tuple(action[s].tolist()) for s in (0, 8, 10, 18)}) == 4
+    assert data["recurrent", "explore", "left"].squeeze(-1)[[0, 4, 8, 10, 14, 18]].tolist() == [
+        0.0, 1.0, 0.0, 0.0, 1.0, 0.0]
+    # the filter's previous action is the one taken, random or not
+    torch.testing.assert_close(data["next", "recurrent", "action"], action)
+    # the actor alone would have acted otherwise; the evaluation (its mode) takes no segment
+    feature = agent.world_model.feature(data["next", "recurrent"])
+    assert not torch.allclose(agent.actor.mode(feature), action, atol=0.05)
+    mode = collect_episodes(agent, 8, episode_steps=8, explore=False)
+    feature = agent.world_model.feature(mode["next", "recurrent"])
+    torch.testing.assert_close(agent.actor.mode(feature), mode["action"])
+
+
+def test_without_random_segments_the_policy_keeps_no_segment_state(tmp_path):
+    agent = make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4)
+    data = collect_episodes(agent, 8, episode_steps=8)
+    assert "explore" not in data["recurrent"].keys()
+    with pytest.raises(ValueError, match="explore_segment_steps a multiple of action_repeat=4"):
+        make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4,
+                   explore_segments=0.5, explore_segment_steps=10)

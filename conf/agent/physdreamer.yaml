@@ -55,4 +55,6 @@ model:
   explore_noise: 0.0            # Gaussian action noise while collecting (Dreamer v1: 0.3)
   explore_scale: 0.0            # weight of the ensemble-disagreement bonus (Plan2Explore) in imagination (0: none)
   explore_anneal_updates: 0     # updates over which that weight falls linearly to 0 (0: constant)
+  explore_segments: 0.0         # chance per decision of starting a held uniform random action while collecting (ez-greedy; 0: none)
+  explore_segment_steps: 25     # env steps each such action is held (a multiple of action_repeat)
   action_repeat: 5              # env steps each decision is held: the model's, H's and gamma's step (1: every env step, v1)

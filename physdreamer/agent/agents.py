@@ -43,9 +43,12 @@ class _Agent(nn.Module):
     (``value_gradient``, ``reinforce_scale``, ``actor_mean_penalty``, ``entropy_scale``, the
     return scale and the slow value) are :class:`~physdreamer.agent.losses.ActorLoss`'s;
     ``explore_scale`` / ``explore_anneal_updates`` weight Plan2Explore's disagreement bonus
-    (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none). ``action_repeat``: env
-    steps each decision is held; the world model, imagination and the λ-return run at that
-    step (the replay stores one step per decision: ``physdreamer.runs.collection.agent_steps``).
+    (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none); ``explore_segments`` is
+    the acting policy's chance per decision of starting an ``explore_segment_steps``-long held
+    uniform random action (:class:`~physdreamer.agent.policy.FilterPolicy`; 0: none).
+    ``action_repeat``: env steps each decision is held; the world model, imagination and the
+    λ-return run at that step (the replay stores one step per decision:
+    ``physdreamer.runs.collection.agent_steps``).
     The constructor builds, in this order, the world model (:func:`_world_model`), the actor
     and the value; the remaining keywords configure the losses (:meth:`losses`) and the acting
     policy (:meth:`policy`).
@@ -101,12 +104,21 @@ class _Agent(nn.Module):
         explore_noise: float = 0.3,
         explore_scale: float = 0.0,
         explore_anneal_updates: int = 0,
+        explore_segments: float = 0.0,
+        explore_segment_steps: int = 25,
         embed_proprio: bool = False,
         action_repeat: int = 1,
     ) -> None:
         super().__init__()
         if action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+        uneven = explore_segments > 0 and explore_segment_steps % action_repeat
+        if not 0.0 <= explore_segments <= 1.0 or uneven:
+            raise ValueError(
+                f"need explore_segments in [0, 1] and (if > 0) explore_segment_steps a multiple "
+                f"of action_repeat={action_repeat}, got {explore_segments}, "
+                f"{explore_segment_steps}"
+            )
         _check_sizes(
             env_stoch=env_stoch, env_deter=env_deter, env_hidden=env_hidden, cnn_depth=cnn_depth,
             reward_units=reward_units, value_units=value_units, actor_units=actor_units,
@@ -157,6 +169,8 @@ class _Agent(nn.Module):
         self.value_gradient, self.reinforce_scale = value_gradient, reinforce_scale
         self.actor_mean_penalty = actor_mean_penalty
         self.action_repeat = action_repeat
+        self.explore_segments = explore_segments
+        self.explore_segment_decisions = max(1, explore_segment_steps // action_repeat)
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -195,19 +209,22 @@ class _Agent(nn.Module):
 
     def policy(self, explore: bool) -> TensorDictModuleBase:
         """Acting policy: filters the posteriors online; samples (+ Gaussian ``explore_noise``,
-        clipped) when ``explore``, else takes the actor's mode."""
+        clipped, and ``explore_segments``' held random actions) when ``explore``, else takes the
+        actor's mode."""
         return FilterPolicy(
             self.world_model,
             self.actor,
             explore=explore,
             noise=self.explore_noise if explore else 0.0,
             action_repeat=self.action_repeat,
+            segment_prob=self.explore_segments,
+            segment=self.explore_segment_decisions,
         )
 
     def primer(self) -> Transform:
         """Env transform (a ``TensorDictPrimer``) that creates and zeroes the policy's recurrent
         keys at reset; append it to a ``TransformedEnv`` that also has an ``InitTracker``."""
-        return make_primer(self.world_model, self.action_repeat)
+        return make_primer(self.world_model, self.action_repeat, self.explore_segments > 0)
 
     @torch.no_grad()
     def predict_proprio(

@@ -15,6 +15,13 @@ between: the recurrent TensorDict also carries ``"phase"`` (env steps since the 
 0 at reset), and the filter and the actor run on the decision steps only, so the posteriors
 advance at the agent's rate, as the replay stores them (``physdreamer.runs.collection.
 agent_steps``).
+
+With ``segment_prob`` > 0 the exploring policy mixes in temporally extended random actions
+(ez-greedy, Dabney et al. 2021): at each decision outside a segment it starts, with that
+probability, a segment of ``segment`` decisions holding one uniform random action instead of the
+actor's; the recurrent TensorDict then also carries ``("explore", "action")`` and
+``("explore", "left")`` (the segment's action and its decisions left, 0 at reset). The filter
+reads the action taken, random or not.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ from physdreamer.agent.world_model import WorldModel
 
 RECURRENT = "recurrent"
 PHASE = ("phase",)  # env steps since the last decision (action_repeat > 1)
+SEGMENT_ACTION = ("explore", "action")  # the random segment's held action (segment_prob > 0)
+SEGMENT_LEFT = ("explore", "left")  # its decisions left, 0 outside a segment
 
 
 def _recurrent_leaves(world_model: WorldModel) -> dict[tuple[str, ...], int]:
@@ -38,16 +47,27 @@ def _recurrent_leaves(world_model: WorldModel) -> dict[tuple[str, ...], int]:
     return {key: initial.get(key).shape[-1] for key in keys}
 
 
-def _leaves(world_model: WorldModel, action_repeat: int) -> dict[tuple[str, ...], int]:
-    """The recurrent leaves and their sizes, with ``("phase",)`` when actions are held."""
-    leaves = _recurrent_leaves(world_model)
-    return leaves | {PHASE: 1} if action_repeat > 1 else leaves
+def _control_leaves(world_model: WorldModel, action_repeat: int, segments: bool
+                    ) -> dict[tuple[str, ...], int]:
+    """The policy's own recurrent leaves (not the filter's): ``("phase",)`` when actions are
+    held, the random segment's with ``segments``."""
+    leaves = {PHASE: 1} if action_repeat > 1 else {}
+    if segments:
+        leaves |= {SEGMENT_ACTION: world_model.action_dim, SEGMENT_LEFT: 1}
+    return leaves
+
+
+def _leaves(world_model: WorldModel, action_repeat: int, segments: bool = False
+            ) -> dict[tuple[str, ...], int]:
+    """The recurrent leaves and their sizes: the filter's and the policy's own."""
+    return _recurrent_leaves(world_model) | _control_leaves(world_model, action_repeat, segments)
 
 
 class FilterPolicy(TensorDictModuleBase):
     """``td -> td`` with ``action`` in ``[-1, 1]^A`` (see module doc). ``explore``: sample the
-    actor and add ``N(0, noise^2)``, clipped; else the actor's mode. ``action_repeat``: env
-    steps each decision is held. Runs without gradient."""
+    actor and add ``N(0, noise^2)``, clipped, and mix in ``segment_prob``'s random segments of
+    ``segment`` decisions; else the actor's mode. ``action_repeat``: env steps each decision is
+    held. Runs without gradient."""
 
     def __init__(
         self,
@@ -57,28 +77,42 @@ class FilterPolicy(TensorDictModuleBase):
         explore: bool,
         noise: float = 0.0,
         action_repeat: int = 1,
+        segment_prob: float = 0.0,
+        segment: int = 1,
     ) -> None:
         super().__init__()
+        if not 0.0 <= segment_prob <= 1.0 or segment < 1:
+            raise ValueError(
+                f"need segment_prob in [0, 1] and segment >= 1, got {segment_prob}, {segment}"
+            )
         self.world_model, self.actor, self.explore, self.noise = world_model, actor, explore, noise
-        self.action_repeat = action_repeat
-        leaves = [(RECURRENT, *key) for key in _leaves(world_model, action_repeat)]
+        self.action_repeat, self.segment_prob, self.segment = action_repeat, segment_prob, segment
+        self._control = tuple(_control_leaves(world_model, action_repeat, segment_prob > 0))
+        leaves = [(RECURRENT, *key) for key in _leaves(world_model, action_repeat,
+                                                       segment_prob > 0)]
         self.in_keys = ["laser", "proprio", "is_init", *leaves]
         self.out_keys = ["action", *(("next", *key) for key in leaves)]
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         recurrent = tensordict.get(RECURRENT)
-        if self.action_repeat == 1:
-            latent = self._decide(recurrent, tensordict)
+        control = recurrent.select(*self._control)
+        held = recurrent.exclude(*self._control)
+        is_init = tensordict.get("is_init")
+        decide = (torch.ones_like(is_init) if self.action_repeat == 1
+                  else (control.get(PHASE) == 0) | is_init)
+        if self.action_repeat == 1 or decide.any():  # else hold the last decision; the filter waits
+            latent = self._decide(held, tensordict)
+            if self.segment_prob > 0:
+                self._random_segments(latent, control, is_init, decide)
+            if self.action_repeat > 1:
+                latent = latent.where(decide.reshape(held.shape), held)
         else:
-            phase = recurrent.get(PHASE)
-            decide = (phase == 0) | tensordict.get("is_init")
-            held = recurrent.exclude(PHASE)
-            if decide.any():  # else hold the last decision; the filter waits
-                latent = self._decide(held, tensordict).where(decide.reshape(held.shape), held)
-            else:
-                latent = held
-            latent.set(PHASE, torch.where(decide, 1.0, phase + 1.0) % self.action_repeat)
+            latent = held
+        if self.action_repeat > 1:
+            phase = control.get(PHASE)
+            control.set(PHASE, torch.where(decide, 1.0, phase + 1.0) % self.action_repeat)
+        latent.update(control)
         tensordict.set("action", latent.get("action"))
         tensordict.set(("next", RECURRENT), latent)
         return tensordict
@@ -100,14 +134,35 @@ class FilterPolicy(TensorDictModuleBase):
         latent.set("proprio", proprio)
         return latent
 
+    def _random_segments(
+        self, latent: TensorDictBase, control: TensorDictBase, is_init: torch.Tensor,
+        decide: torch.Tensor,
+    ) -> None:
+        """Where the envs ``decide [*B, 1]``: start a segment with ``segment_prob`` where none
+        runs, and take the segment's action where one does (``latent``'s action and
+        ``control``'s segment state, in place)."""
+        if not self.explore:
+            return
+        left = torch.where(is_init, 0.0, control.get(SEGMENT_LEFT))
+        action = latent.get("action")
+        start = decide & (left <= 0) & (torch.rand_like(left) < self.segment_prob)
+        held = torch.where(start, torch.rand_like(action) * 2.0 - 1.0, control.get(SEGMENT_ACTION))
+        left = torch.where(start, float(self.segment), left)
+        running = decide & (left > 0)
+        latent.set("action", torch.where(running, held, action))
+        control.set(SEGMENT_ACTION, held)
+        control.set(SEGMENT_LEFT, left - running.float())
 
-def make_primer(world_model: WorldModel, action_repeat: int = 1) -> Transform:
-    """``TensorDictPrimer`` of the recurrent keys (zeros at reset) for a TorchRL env; the env
-    also needs an ``InitTracker`` (before or after it) for ``is_init``."""
+
+def make_primer(world_model: WorldModel, action_repeat: int = 1, segments: bool = False
+                ) -> Transform:
+    """``TensorDictPrimer`` of the recurrent keys (zeros at reset) for a TorchRL env, with the
+    random segments' keys if ``segments``; the env also needs an ``InitTracker`` (before or
+    after it) for ``is_init``."""
     specs = Composite(
         {
             (RECURRENT, *key): Unbounded(shape=(size,))
-            for key, size in _leaves(world_model, action_repeat).items()
+            for key, size in _leaves(world_model, action_repeat, segments).items()
         }
     )
     return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)

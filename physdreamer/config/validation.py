@@ -213,6 +213,13 @@ def _check_action_repeat(cfg: DictConfig) -> None:
             f"{name} needs a train.prefill_hold that is a multiple of {k}, got "
             f"{cfg.train.prefill_hold}"
         )
+    segments = OmegaConf.select(cfg, "agent.model.explore_segments", default=0.0)
+    segment_steps = OmegaConf.select(cfg, "agent.model.explore_segment_steps", default=k)
+    if segments and segment_steps % k:
+        raise ValueError(
+            f"{name} needs an agent.model.explore_segment_steps that is a multiple of {k}, "
+            f"got {segment_steps}"
+        )
     pretrains = (
         cfg.mode == Mode.pretrain_dynamics
         or pretrains_dynamics(cfg)

@@ -35,7 +35,7 @@ from physdreamer.config import run_folder_config
 from physdreamer.results.folders import effective_config
 from physdreamer.runs.build import build_agent, checkpoint_meta
 from physdreamer.runs.checkpoint import load_checkpoint
-from physdreamer.runs.collection import RECURRENT_KEYS
+from physdreamer.runs.collection import RECURRENT_KEYS, agent_steps
 from physdreamer.runs.environment import scripted_policy
 from physdreamer.runs.evaluate import evaluation_env
 from physdreamer.runs.replay import recent_replay, reopen_replay, sample_slices
@@ -82,16 +82,21 @@ class ModeActor(ConstantActor):
 
 
 def evaluation_slices(cfg, agent, policy: str, slices: int = 8, length: int = 50):
-    """``[slices, length]`` on the evaluation lake (spawned on the line) of the scripted
-    controller (states where cruising along the shore is the right behaviour) or of the
-    actor's deterministic policy (what the evaluation runs: the real rewards that its
-    imagination promises)."""
+    """``[slices, length]`` agent steps on the evaluation lake (spawned on the line, heading
+    counter-clockwise) of the scripted controller (states where cruising along the shore is
+    the right behaviour; it keeps the spawn's direction, so a run that learned to turn and
+    follow the shore clockwise is read on mirrored scans here) or of the actor's deterministic
+    policy (what the evaluation runs: the real rewards that its imagination promises). Both
+    decide every ``action_repeat`` env steps, as the replay stores them."""
+    repeat = agent.action_repeat
     env = evaluation_env(cfg, agent, cfg.seed + 10_000)
-    acting = scripted_policy(cfg.robot) if policy == "scripted" else agent.policy(explore=False)
+    acting = (scripted_policy(cfg.robot, hold=repeat) if policy == "scripted"
+              else agent.policy(explore=False))
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        rollout = env.rollout(slices * length, acting)
+        rollout = env.rollout(slices * length * repeat, acting, break_when_any_done=False)
     env.close()
-    return rollout.exclude(*RECURRENT_KEYS).reshape(slices, length)
+    steps = agent_steps(rollout.exclude(*RECURRENT_KEYS).unsqueeze(0), repeat)
+    return steps.reshape(slices, length)
 
 
 def reward_components(model, feature: torch.Tensor, proprio: torch.Tensor | None):
