@@ -133,6 +133,12 @@ class Robot(ABC):
     def _actuate(self, a0: float, a1: float) -> None:
         """Steps 1–3 of a substep: slew, lag, then set forces or velocities on the body."""
 
+    @staticmethod
+    @abstractmethod
+    def mirrored_action(a0, a1):
+        """The action ``(a0, a1)`` (floats or arrays) of the left-right mirror image of the
+        motion ``(a0, a1)`` drives: the robots are symmetric about their forward axis."""
+
     @property
     def pose(self) -> tuple[float, float, float]:
         """(x, y, yaw), yaw wrapped to (−π, π]."""
@@ -172,6 +178,10 @@ class Heron(Robot):
         self._alpha = lag_gain(params.thrust_lag)
         self.command = [0.0, 0.0]  # slewed (left, right) command
         self.thrust = [0.0, 0.0]  # lagged (left, right) thrust, N
+
+    @staticmethod
+    def mirrored_action(a0, a1):
+        return a1, a0  # the thrusters swap sides
 
     def _actuate(self, a0: float, a1: float) -> None:
         p, cmd, thrust = self.params, self.command, self.thrust
@@ -217,6 +227,10 @@ class Husky(Robot):
         self.command = [0.0, 0.0]  # slewed twist command (m/s, rad/s)
         self.twist = [0.0, 0.0]  # lagged twist (m/s, rad/s)
 
+    @staticmethod
+    def mirrored_action(a0, a1):
+        return a0, -a1  # the same speed, the opposite turn
+
     def _actuate(self, a0: float, a1: float) -> None:
         p, cmd, twist = self.params, self.command, self.twist
         cmd[0] = slew(cmd[0], a0 * p.max_speed, self._max_change[0])
@@ -233,6 +247,10 @@ class Husky(Robot):
             self._mass_rate * (twist[0] * math.sin(heading) - vy),
         )
         body.torque = self._moment_rate * (twist[1] - r)
+
+
+#: the robot classes by name
+ROBOT_CLASSES: dict[str, type[Robot]] = {"heron": Heron, "husky": Husky}
 
 
 def make_robot(

@@ -120,6 +120,13 @@ def test_typo_and_wrong_type_fail_naming_the_key():
         schema.validate(bad)
 
 
+def test_the_mirrored_share_is_a_share():
+    schema.validate(compose_cfg("train.mirror_share=0.5"))
+    for value, message in (("1.5", "must be <= 1, got 1.5"), ("-0.1", "must be >= 0, got -0.1")):
+        with pytest.raises(ValueError, match=f"train.mirror_share {message}"):
+            schema.validate(compose_cfg(f"train.mirror_share={value}"))
+
+
 def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit():
     schema.validate(compose_cfg("dynamics=learned", "dynamics.overshoot=45"))
     for overrides, message in (

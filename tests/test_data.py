@@ -1,4 +1,5 @@
-"""Replay: slices stay inside one episode, the folder round-trips, check_finite names the key."""
+"""Replay: slices stay inside one episode, the folder round-trips, check_finite names the key,
+mirrored slices are the left-right image."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from tensordict import TensorDict
 from physdreamer.agent.losses import check_finite
 from physdreamer.runs.replay import (
     make_replay,
+    mirror_slices,
     recent_replay,
     reopen_replay,
     sample_slices,
@@ -220,3 +222,31 @@ def test_a_torn_first_save_is_refused_naming_the_way_out(tmp_path):
     (folder / "writer" / "metadata.json").write_text("{")
     with pytest.raises(ValueError, match="no previous save is kept; start over with resume_fresh"):
         reopen_replay(folder, capacity=1000, slice_len=SLICE, batch_size=BATCH)
+
+
+def _slices(batch: int = 6, steps: int = 4) -> TensorDict:
+    torch.manual_seed(0)
+    step = {"laser": torch.rand(batch, steps, 8), "proprio": torch.randn(batch, steps, 3),
+            "pose": torch.randn(batch, steps, 3), "action": torch.rand(batch, steps, 2) * 2 - 1}
+    nxt = {k: torch.randn_like(v) for k, v in step.items() if k != "action"}
+    return TensorDict({**step, "next": {**nxt, "reward": torch.randn(batch, steps, 1)}},
+                      batch_size=[batch, steps])
+
+
+def test_mirrored_slices_are_the_left_right_image_and_mirroring_twice_restores_them():
+    batch = _slices()
+    assert mirror_slices(batch, "heron", 0.0) is batch
+    image = mirror_slices(batch, "heron", 1.0)
+    torch.testing.assert_close(image["laser"], batch["laser"].flip(-1))
+    torch.testing.assert_close(image["next", "proprio"],
+                               batch["next", "proprio"] * torch.tensor([1.0, -1.0, -1.0]))
+    torch.testing.assert_close(image["action"], batch["action"].flip(-1))  # thrusters swap
+    torch.testing.assert_close(image["next", "reward"], batch["next", "reward"])
+    torch.testing.assert_close(mirror_slices(image, "heron", 1.0)["pose"], batch["pose"])
+    husky = mirror_slices(batch, "husky", 1.0)["action"]
+    torch.testing.assert_close(husky, batch["action"] * torch.tensor([1.0, -1.0]))  # turn flips
+    torch.manual_seed(1)
+    half = mirror_slices(batch, "heron", 0.5)
+    flipped = (half["laser"] != batch["laser"]).flatten(1).any(-1)
+    assert 0 < flipped.sum() < len(flipped)  # whole slices, some of them
+    assert ((half["laser"] != batch["laser"]).flatten(1).all(-1) == flipped).all()

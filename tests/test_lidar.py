@@ -109,3 +109,14 @@ def test_rejects_bad_arguments():
         Lidar(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="min_range"):
         Lidar(wall(5.0), min_range=5.0, max_range=1.0)
+
+
+def test_the_scan_of_the_mirrored_lake_is_the_scan_reversed():
+    """What ``physdreamer.runs.replay.mirror_slices`` relies on: the beams are symmetric about
+    forward, so mirroring the world (y -> -y) reverses the beams' order."""
+    lake = evaluation_lake()
+    segments, mirror = lake.segments, lake.segments * np.array([1.0, -1.0])
+    x, y, yaw = lake.spawn_pose(np.random.default_rng(0), 0.0)  # on the follow line
+    scan = Lidar(segments).scan(x, y, yaw)
+    assert scan.min() < 15.0 and np.abs(scan - scan[::-1]).max() > 1.0  # near the shore, lopsided
+    np.testing.assert_allclose(Lidar(mirror).scan(x, -y, -yaw), scan[::-1], atol=1e-4)

@@ -1,15 +1,25 @@
 """The simulator's physics (envs/robots.py): actuator models, Fossen damping, current, the Husky's
-twist tracking, the per-substep integration documented in the module, and shore contacts."""
+twist tracking, the per-substep integration documented in the module, shore contacts, and the
+robots' left-right symmetry."""
 
 import math
 
 import numpy as np
 import pytest
+from conftest import held_actions, simulate
 
 from envs.lakes import Lake
 from envs.lidar import distance_to_segments
 from envs.params import CONTROL_DT, SUBSTEP_DT, HeronParams, HuskyParams
-from envs.robots import Heron, Husky, lag_gain, make_robot, piecewise_linear, slew
+from envs.robots import (
+    ROBOT_CLASSES,
+    Heron,
+    Husky,
+    lag_gain,
+    make_robot,
+    piecewise_linear,
+    slew,
+)
 
 HERON = HeronParams()
 HUSKY = HuskyParams()
@@ -253,3 +263,15 @@ def test_pose_yaw_is_wrapped():
     run(husky, (0.0, 1.0), 2.0)
     assert -math.pi < husky.pose[2] <= math.pi
     assert husky.body.angle > math.pi
+
+
+@pytest.mark.parametrize("name", ["heron", "husky"])
+def test_the_mirrored_action_drives_the_mirror_image_of_the_motion(name):
+    """What ``physdreamer.runs.replay.mirror_slices`` relies on: each robot is symmetric about
+    its forward axis, so the mirrored actions drive ``(u, −v, −r)`` of the original motion."""
+    actions = held_actions(1)
+    mirrored = np.stack(ROBOT_CLASSES[name].mirrored_action(actions[..., 0], actions[..., 1]), -1)
+    motion = simulate([make_robot(name, OPEN_WATER, (0.0, 0.0, 0.0))], actions)
+    image = simulate([make_robot(name, OPEN_WATER, (0.0, 0.0, 0.0))], mirrored)
+    assert np.abs(motion[..., 2]).max() > 0.3  # it turns, so the test can tell the sides apart
+    np.testing.assert_allclose(image, motion * np.array([1.0, -1.0, -1.0]), atol=1e-9)

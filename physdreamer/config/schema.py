@@ -113,6 +113,9 @@ class TrainConf:
     disk_reserve_mb: int = 256  # stop (checkpoint intact) before a write leaves less free
     updates_per_episode: int = 100  # train ratio: updates per 500 collected steps (paper: 100)
     model_warmup_updates: int = 0  # updates of the models alone after the prefill (0: none)
+    # share of the replayed slices mirrored left-right (the robot's and the lidar's symmetry
+    # about the forward axis: physdreamer.runs.replay.mirror_slices; 0: none)
+    mirror_share: float = 0.0
     batch_size: int = 16
     seq_len: int = 50
     replay_capacity: int = 1_000_000

@@ -102,6 +102,7 @@ _BOUNDS = (
     ("train.disk_reserve_mb", 0, True),
     ("train.updates_per_episode", 0, True),
     ("train.model_warmup_updates", 0, True),
+    ("train.mirror_share", 0, True),
     ("train.eval_every_episodes", 1, True),
     ("train.checkpoint_every_updates", 1, True),
     ("eval.episodes", 1, True),
@@ -111,6 +112,10 @@ _BOUNDS = (
     ("learner.value_lr", 0, False),
     ("learner.grad_clip", 0, False),
 )
+
+
+#: shares, at most 1 (their lower bound, 0, is in ``_BOUNDS``)
+_SHARES = ("train.mirror_share",)
 
 
 def _check_numbers(cfg: DictConfig) -> None:
@@ -124,6 +129,9 @@ def _check_numbers(cfg: DictConfig) -> None:
             continue  # the job's CPU allocation
         if not (value >= bound if inclusive else value > bound):
             raise ValueError(f"{key} must be {'>=' if inclusive else '>'} {bound}, got {value}")
+    for key in _SHARES:
+        if OmegaConf.select(cfg, key) > 1:
+            raise ValueError(f"{key} must be <= 1, got {OmegaConf.select(cfg, key)}")
 
 
 def validate(cfg: DictConfig) -> None:

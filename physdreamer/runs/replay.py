@@ -41,6 +41,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer, TensorStorage
 
+from envs.robots import ROBOT_CLASSES
+
 #: flags whose ``True`` at ``("next", key)`` marks the last step of an episode
 END_KEYS: tuple[tuple[str, str], ...] = (
     ("next", "done"),
@@ -254,6 +256,41 @@ def recent_replay(
         sampler=SliceSampler(slice_len=length, end_keys=END_KEYS, strict_length=True),
         batch_size=slices * length,
     )
+
+
+#: what a left-right mirror image changes besides the action: the beams' order (the scan's
+#: angles are symmetric about forward) and the signs of the lateral and turning components
+MIRRORED_KEYS = ("laser", "proprio", "pose")
+_MIRROR_SIGNS = {"proprio": (1.0, -1.0, -1.0), "pose": (1.0, -1.0, -1.0)}  # (u, v, r), (x, y, yaw)
+
+
+def mirror_slices(batch: TensorDictBase, robot: str, share: float) -> TensorDictBase:
+    """``batch [B, T]`` with each slice, with probability ``share``, replaced by its left-right
+    mirror image: the robot's motion on the mirrored lake (robot and lidar are symmetric about
+    the forward axis), so a physically possible slice with the same rewards, distances and
+    flags. The laser's beams reversed, ``proprio`` ``(u, −v, −r)``, ``pose`` ``(x, −y, −yaw)``,
+    the action the robot's mirrored one (``envs.robots.Robot.mirrored_action``), at the root
+    and under ``"next"``."""
+    flip = torch.rand(batch.shape[0], device=batch.device) < share
+    if not flip.any():
+        return batch
+    out = batch.clone(recurse=False)
+    out.set("next", batch.get("next").clone(recurse=False))
+    mirror = ROBOT_CLASSES[robot].mirrored_action
+    where = flip.reshape(-1, *([1] * (batch.ndim - 1)), 1)
+    for prefix in ((), ("next",)):
+        for key in (*MIRRORED_KEYS, "action"):
+            if (*prefix, key) not in batch.keys(True):
+                continue
+            value = batch.get((*prefix, key))
+            if key == "laser":
+                mirrored = value.flip(-1)
+            elif key == "action":
+                mirrored = torch.stack(mirror(value[..., 0], value[..., 1]), -1)
+            else:
+                mirrored = value * value.new_tensor(_MIRROR_SIGNS[key])
+            out.set((*prefix, key), torch.where(where, mirrored, value))
+    return out
 
 
 def sample_slices(rb: TensorDictReplayBuffer) -> TensorDictBase:

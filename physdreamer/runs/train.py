@@ -31,7 +31,13 @@ from physdreamer.runs.console import training_summary
 from physdreamer.runs.diagnostics import Coverage, PhaseTimer
 from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger, evaluation_figures
-from physdreamer.runs.replay import make_replay, reopen_replay, sample_slices, save_replay
+from physdreamer.runs.replay import (
+    make_replay,
+    mirror_slices,
+    reopen_replay,
+    sample_slices,
+    save_replay,
+)
 from physdreamer.runs.run import Run, check_free_space, discard_orphan_replay
 from physdreamer.runs.runtime import GracefulStop, progress, seed_everything, torch_threads
 
@@ -240,8 +246,12 @@ class Training:
         self.logger.log(evaluation, 0, 0)
 
     def batch(self) -> TensorDictBase:
-        """A replayed batch of slices ``[B, T]`` on the learner's device."""
-        return sample_slices(self.replay).to(self.device)
+        """A replayed batch of slices ``[B, T]`` on the learner's device, a
+        ``train.mirror_share`` of them mirrored left-right (:func:`mirror_slices`)."""
+        batch = sample_slices(self.replay)
+        if self.cfg.train.mirror_share > 0:
+            batch = mirror_slices(batch, self.cfg.robot.name, self.cfg.train.mirror_share)
+        return batch.to(self.device)
 
     def log(self, metrics: dict[str, float]) -> None:
         self.logger.log(metrics, self.counters["env_steps"], self.learner.num_updates)
