@@ -213,6 +213,21 @@ def test_open_loop_env_is_the_prior_driven_by_the_observed_inputs(sim_batch):
     assert grad.abs().sum() > 0
 
 
+def test_distance_scale_weights_both_distance_losses_and_nothing_else(sim_batch):
+    batch = sim_batch(batch=2, length=8)
+    losses = {}
+    for scale in (1.0, 4.0):
+        torch.manual_seed(0)
+        agent = make_agent("physdreamer", "analytic", distance_reward="head",
+                           distance_overshoot=3, distance_scale=scale)
+        torch.manual_seed(1)
+        losses[scale], _ = agent.losses()[0](batch)
+    for key in ("loss_model_distance", "loss_model_overshoot"):
+        torch.testing.assert_close(losses[4.0][key], 4.0 * losses[1.0][key])
+    for key in ("loss_model_reco", "loss_model_kl", "loss_model_reward"):
+        torch.testing.assert_close(losses[4.0][key], losses[1.0][key])
+
+
 def test_slow_value_follows_the_value_at_its_rate(sim_batch):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", **ROBUST)

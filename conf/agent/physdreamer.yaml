@@ -36,6 +36,7 @@ model:
   distance_reward: head         # learned | head (a head learns the distance, r_distance computed)
   distance_head: twohot_linear  # mse | symlog | twohot | twohot_linear (0.12 m bins; null: as reward_head)
   distance_overshoot: 15        # steps of open-loop prior rollout the distance head also learns on (0: none)
+  distance_scale: 1.0           # weight of the distance head's losses (both) in the world model's loss
   decode_stride: 2              # the decoder reconstructs every k-th step of a sequence (1: all, v1)
   reward_input: env_and_dyn     # or env_and_x: transfer then keeps the reward head (no retraining).
                                 # With velocity_reward=analytic and distance_reward=head

@@ -88,6 +88,7 @@ class _Agent(nn.Module):
         distance_reward: str = "learned",
         distance_head: str | None = None,
         distance_overshoot: int = 0,
+        distance_scale: float = 1.0,
         decode_stride: int = 1,
         horizon: int = 15,
         gamma: float = 0.97,
@@ -163,6 +164,7 @@ class _Agent(nn.Module):
         self.env_kl = KLOptions(free_nats_env, kl_free_mode, kl_balance)
         self.dynamics_kl = KLOptions(free_nats_dyn, kl_free_mode, kl_balance)
         self.distance_overshoot, self.decode_stride = distance_overshoot, decode_stride
+        self.distance_scale = distance_scale
         self.explore_noise, self.entropy_scale = explore_noise, entropy_scale
         self.horizon, self.gamma, self.lmbda = horizon, gamma, lmbda
         self.imagine_subsample, self.start_temperature = imagine_subsample, start_temperature
@@ -185,6 +187,7 @@ class _Agent(nn.Module):
                 kl=self.env_kl,
                 train_env_model=train_env_model,
                 distance_overshoot=self.distance_overshoot,
+                distance_scale=self.distance_scale,
                 decode_stride=self.decode_stride,
             ),
             ActorLoss(

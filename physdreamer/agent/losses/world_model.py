@@ -29,8 +29,9 @@ OVERSHOOT_STRIDE = 4
 class WorldModelLoss(LossModule):
     """Environment KL (free nats on the mean), laser reconstruction and reward likelihood;
     with a distance head its NLL, and ``distance_overshoot > 0`` adds it along open-loop
-    prior rollouts of that many steps (``loss_model_overshoot``), sampled as imagination is.
-    ``decode_stride`` = k: the decoder reconstructs
+    prior rollouts of that many steps (``loss_model_overshoot``), sampled as imagination is;
+    ``distance_scale`` weights both (against the reconstruction's ``laser_std``, the latent's
+    precision about the distance to the shore). ``decode_stride`` = k: the decoder reconstructs
     every k-th latent of each sequence, from a random phase per update (k = 1: all of them,
     Dreamer's), so its convolutions cost 1/k of the full batch.
 
@@ -68,16 +69,19 @@ class WorldModelLoss(LossModule):
         kl: KLOptions | None = None,
         train_env_model: bool = True,
         distance_overshoot: int = 0,
+        distance_scale: float = 1.0,
         decode_stride: int = 1,
     ) -> None:
         super().__init__()
         if distance_overshoot and world_model.distance_head is None:
             raise ValueError("distance_overshoot needs a distance head (distance_reward='head')")
+        if not distance_scale > 0:
+            raise ValueError(f"distance_scale must be > 0, got {distance_scale}")
         if decode_stride < 1:
             raise ValueError(f"decode_stride must be >= 1, got {decode_stride}")
         self.world_model = world_model
         self.kl, self.train_env_model = kl or KLOptions(3.0), train_env_model
-        self.distance_overshoot = distance_overshoot
+        self.distance_overshoot, self.distance_scale = distance_overshoot, distance_scale
         self.decode_stride = decode_stride
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -103,9 +107,10 @@ class WorldModelLoss(LossModule):
         if model.distance_head is not None:
             distance = batch.get(("next", "distance")).reshape(*mask.shape, 1)
             nll = model.distance_head.nll(model.distance_raw(feature[:, 1:]), distance)
-            losses["loss_model_distance"] = (nll * mask).sum() / mask.sum()
+            scale = self.distance_scale
+            losses["loss_model_distance"] = scale * (nll * mask).sum() / mask.sum()
             if self.distance_overshoot:
-                losses["loss_model_overshoot"] = self._overshoot(latents, distance)
+                losses["loss_model_overshoot"] = scale * self._overshoot(latents, distance)
         reward = batch.get(("next", "reward")).reshape(*mask.shape, 1)
         latents = latents.detach()
         latents.set("reward", torch.cat([torch.zeros_like(reward[:, :1]), reward], 1))
