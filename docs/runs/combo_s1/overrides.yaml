@@ -1,0 +1,6 @@
+- seed=1
+- threads=1
+- progress=false
+- train.mirror_share=0.5
+- agent.model.explore_segments=0.05
+- agent.model.start_temperature=1.0
