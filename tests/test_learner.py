@@ -7,8 +7,8 @@ import pytest
 import torch
 from conftest import ROBUST, collect, compose_cfg, make_agent, slices
 
-from physdreamer.agent.agents import predict_open_loop
 from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics
+from physdreamer.agent.dynamics.prediction import predict_open_loop
 from physdreamer.agent.learner import Learner, pretrain_dynamics
 from physdreamer.agent.losses import DynamicsLoss, KLOptions
 from physdreamer.agent.world_model import observed_sequence, previous_sequence, reset_mask

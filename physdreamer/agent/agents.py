@@ -17,6 +17,7 @@ from torchrl.envs import Transform
 
 from envs.shore_following import LASER_MAX_RANGE
 from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.dynamics.prediction import predict_open_loop
 from physdreamer.agent.exploration import Disagreement
 from physdreamer.agent.heads import make_head
 from physdreamer.agent.losses import (
@@ -28,8 +29,8 @@ from physdreamer.agent.losses import (
 )
 from physdreamer.agent.models import LaserDecoder, LaserEncoder, make_actor
 from physdreamer.agent.policy import FilterPolicy, make_primer
-from physdreamer.agent.rssm import RSSM, filter_sequence, roll_prior
-from physdreamer.agent.world_model import WorldModel, reset_mask, reward_input_dim
+from physdreamer.agent.rssm import RSSM
+from physdreamer.agent.world_model import WorldModel, reward_input_dim
 
 PROPRIO_DIM = 3
 
@@ -239,42 +240,6 @@ class _Agent(nn.Module):
         if self.dynamics is None:
             raise TypeError(f"{type(self).__name__} has no dynamics model to predict proprio with")
         return predict_open_loop(self.dynamics, batch, observed, horizon)
-
-
-def predict_open_loop(
-    dynamics: DynamicsModel, batch: TensorDictBase, observed: int, horizon: int
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """See :meth:`_Agent.predict_proprio` (works for any dynamics slot)."""
-    proprio, action = batch.get("proprio"), batch.get("action")
-    if observed < 1 or proprio.shape[1] < observed + horizon:
-        raise ValueError(
-            f"need 1 <= observed and observed + horizon <= T; got {observed}, {horizon}, "
-            f"T={proprio.shape[1]}"
-        )
-    keep = reset_mask(batch)[:, :observed]
-    prev_action = torch.cat([torch.zeros_like(action[:, :1]), action[:, : observed - 1]], 1)
-    post = filter_sequence(dynamics, proprio[:, :observed], prev_action, keep)
-    inputs = action[:, observed - 1 : observed - 1 + horizon]
-    states, beliefs = roll_prior(
-        dynamics, post["post_mean"][:, -1], post["belief"][:, -1], inputs, sample=False
-    )
-    return dynamics.decode(states, beliefs), proprio[:, observed : observed + horizon]
-
-
-def open_loop_errors(
-    dynamics: DynamicsModel, batch: TensorDictBase, observed: int = 5, horizon: int = 45
-) -> dict[str, float]:
-    """Fig. 2 in numbers: mean absolute error of the open-loop prediction
-    (:func:`predict_open_loop`) per proprio component (``model_u``, ``model_v``, ``model_r``)
-    and of constant velocity, the last observed ``x`` held (``constant_u`` ...)."""
-    with torch.no_grad():
-        predicted, truth = predict_open_loop(dynamics, batch, observed, horizon)
-    constant = batch.get("proprio")[:, observed - 1 : observed].expand_as(truth)
-    out = {}
-    for name, guess in (("model", predicted), ("constant", constant)):
-        error = (guess - truth).abs().mean((0, 1))
-        out |= {f"{name}_{c}": float(e) for c, e in zip("uvr", error, strict=True)}
-    return out
 
 
 class PhysDreamerAgent(_Agent):

@@ -20,8 +20,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 
-from physdreamer.agent.agents import open_loop_errors, predict_open_loop
 from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.dynamics.prediction import open_loop_errors, predict_open_loop
 from physdreamer.config import EPISODE_STEPS
 from physdreamer.results.folders import prediction_file
 from physdreamer.results.report import evaluated_runs

@@ -17,8 +17,8 @@ from torch import nn
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 
-from physdreamer.agent.agents import predict_open_loop
 from physdreamer.agent.dynamics.learned import LearnedDynamics, save_dynamics
+from physdreamer.agent.dynamics.prediction import predict_open_loop
 from physdreamer.agent.learner import pretrain_dynamics
 from physdreamer.agent.losses import KLOptions
 from physdreamer.config import (
