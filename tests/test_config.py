@@ -154,7 +154,7 @@ def test_an_action_repeat_needs_whole_decisions_and_held_segments_of_them():
         (("agent.model.action_repeat=3",), "divide the 500-step episode"),
         (("agent.model.action_repeat=4",), "prefill_hold that is a multiple of 4, got 25"),
         ((repeat, "agent.model.explore_segments=0.2", "agent.model.explore_segment_steps=12"),
-         "explore_segment_steps that is a multiple of 5, got 12"),
+         "explore_segment_steps that is a positive multiple of 5, got 12"),
         ((*pretraining, "dynamics.checkpoint=pretrain"), "must divide pretrain.policy=held's 25"),
         (
             ("agent.model.action_repeat=2", "train.prefill_hold=50", "experiment=fig5_transfer",

@@ -121,6 +121,9 @@ def test_without_random_segments_the_policy_keeps_no_segment_state(tmp_path):
     agent = make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4)
     data = collect_episodes(agent, 8, episode_steps=8)
     assert "explore" not in data["recurrent"].keys()
-    with pytest.raises(ValueError, match="explore_segment_steps a multiple of action_repeat=4"):
+    with pytest.raises(ValueError, match="a positive multiple of action_repeat=4"):
         make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4,
                    explore_segments=0.5, explore_segment_steps=10)
+    with pytest.raises(ValueError, match="positive multiple"):
+        make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4,
+                   explore_segments=0.5, explore_segment_steps=0)

@@ -114,11 +114,11 @@ class _Agent(nn.Module):
         super().__init__()
         if action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
-        uneven = explore_segments > 0 and explore_segment_steps % action_repeat
-        if not 0.0 <= explore_segments <= 1.0 or uneven:
+        uneven = explore_segment_steps < action_repeat or explore_segment_steps % action_repeat
+        if not 0.0 <= explore_segments <= 1.0 or (explore_segments > 0 and uneven):
             raise ValueError(
-                f"need explore_segments in [0, 1] and (if > 0) explore_segment_steps a multiple "
-                f"of action_repeat={action_repeat}, got {explore_segments}, "
+                f"need explore_segments in [0, 1] and (if > 0) explore_segment_steps a positive "
+                f"multiple of action_repeat={action_repeat}, got {explore_segments}, "
                 f"{explore_segment_steps}"
             )
         _check_sizes(
@@ -173,7 +173,7 @@ class _Agent(nn.Module):
         self.actor_mean_penalty = actor_mean_penalty
         self.action_repeat = action_repeat
         self.explore_segments = explore_segments
-        self.explore_segment_decisions = max(1, explore_segment_steps // action_repeat)
+        self.explore_segment_decisions = explore_segment_steps // action_repeat
 
     @property
     def dynamics(self) -> DynamicsModel | None:

@@ -81,10 +81,6 @@ class FilterPolicy(TensorDictModuleBase):
         segment: int = 1,
     ) -> None:
         super().__init__()
-        if not 0.0 <= segment_prob <= 1.0 or segment < 1:
-            raise ValueError(
-                f"need segment_prob in [0, 1] and segment >= 1, got {segment_prob}, {segment}"
-            )
         self.world_model, self.actor, self.explore, self.noise = world_model, actor, explore, noise
         self.action_repeat, self.segment_prob, self.segment = action_repeat, segment_prob, segment
         self._control = tuple(_control_leaves(world_model, action_repeat, segment_prob > 0))
@@ -103,7 +99,7 @@ class FilterPolicy(TensorDictModuleBase):
                   else (control.get(PHASE) == 0) | is_init)
         if self.action_repeat == 1 or decide.any():  # else hold the last decision; the filter waits
             latent = self._decide(held, tensordict)
-            if self.segment_prob > 0:
+            if self.explore and self.segment_prob > 0:
                 self._random_segments(latent, control, is_init, decide)
             if self.action_repeat > 1:
                 latent = latent.where(decide.reshape(held.shape), held)
@@ -141,8 +137,6 @@ class FilterPolicy(TensorDictModuleBase):
         """Where the envs ``decide [*B, 1]``: start a segment with ``segment_prob`` where none
         runs, and take the segment's action where one does (``latent``'s action and
         ``control``'s segment state, in place)."""
-        if not self.explore:
-            return
         left = torch.where(is_init, 0.0, control.get(SEGMENT_LEFT))
         action = latent.get("action")
         start = decide & (left <= 0) & (torch.rand_like(left) < self.segment_prob)

@@ -223,10 +223,10 @@ def _check_action_repeat(cfg: DictConfig) -> None:
         )
     segments = OmegaConf.select(cfg, "agent.model.explore_segments", default=0.0)
     segment_steps = OmegaConf.select(cfg, "agent.model.explore_segment_steps", default=k)
-    if segments and segment_steps % k:
+    if segments and (segment_steps < k or segment_steps % k):
         raise ValueError(
-            f"{name} needs an agent.model.explore_segment_steps that is a multiple of {k}, "
-            f"got {segment_steps}"
+            f"{name} needs an agent.model.explore_segment_steps that is a positive multiple "
+            f"of {k}, got {segment_steps}"
         )
     pretrains = (
         cfg.mode == Mode.pretrain_dynamics

@@ -278,9 +278,10 @@ def mirror_slices(batch: TensorDictBase, robot: str, share: float) -> TensorDict
     out.set("next", batch.get("next").clone(recurse=False))
     mirror = ROBOT_CLASSES[robot].mirrored_action
     where = flip.reshape(-1, *([1] * (batch.ndim - 1)), 1)
+    present = batch.keys(True)
     for prefix in ((), ("next",)):
         for key in (*MIRRORED_KEYS, "action"):
-            if (*prefix, key) not in batch.keys(True):
+            if (*prefix, key) not in present:
                 continue
             value = batch.get((*prefix, key))
             if key == "laser":
