@@ -176,3 +176,26 @@ def test_initial_belief_holds_the_current_in_the_body_frame():
     assert belief[0, 4:].norm().item() == pytest.approx(0.4, rel=1e-5)
     assert belief[0, 4].item() > 0.01, "turning left must turn the current rightwards"
     assert belief[1, 4:].tolist() == pytest.approx([0.0, 0.4], abs=1e-7)
+
+
+@pytest.mark.parametrize("control_steps", [1, 5])
+def test_the_batched_filter_is_the_step_by_step_one(control_steps):
+    """The Heron's filter runs the actuator step by step and the velocity for the whole slice
+    at once: the same latents as filtering step by step, episode starts inside the slice
+    included."""
+    from physdreamer.agent.rssm import filter_sequence
+
+    torch.manual_seed(0)
+    model = AnalyticHeronDynamics(control_steps=control_steps)
+    x = 0.5 * torch.randn(4, 12, 3)
+    actions = 2 * torch.rand(4, 12, 2) - 1
+    keep = torch.ones(4, 12, dtype=torch.bool)
+    keep[:, 0] = False
+    keep[1, 6] = keep[3, 2] = False
+    batched = model.filter(x, actions, keep)
+    stepped = filter_sequence(model, x, actions, keep)
+    assert batched.keys() == stepped.keys()
+    for key, value in stepped.items():
+        torch.testing.assert_close(batched[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    moved = model.filter(x, actions.flip(1), keep)["prior_mean"]
+    assert not torch.allclose(moved, batched["prior_mean"])

@@ -36,7 +36,7 @@ from envs.shore_following import (
 from physdreamer.agent.dynamics.base import DynamicsModel
 from physdreamer.agent.heads import MSEHead
 from physdreamer.agent.models import LaserDecoder, LaserEncoder, inverse_range
-from physdreamer.agent.rssm import RSSM, filter_sequence, open_loop_windows, roll_prior
+from physdreamer.agent.rssm import RSSM, open_loop_windows, roll_prior
 
 ENV_INPUTS = ("proprio", "action")
 REWARD_INPUTS = ("env", "env_and_dyn", "env_and_x")
@@ -282,7 +282,7 @@ class WorldModel(nn.Module):
         )
         if self.dynamics is not None:
             with torch.no_grad():
-                out["dyn"] = filter_sequence(self.dynamics, proprio, prev_action, keep)
+                out["dyn"] = self.dynamics.filter(proprio, prev_action, keep)
         return out
 
     def open_loop_env(

@@ -24,42 +24,50 @@ from torch import nn
 
 from envs.params import SUBSTEP_DT, SUBSTEPS, HeronParams, HuskyParams
 from physdreamer.agent.dynamics.base import DynamicsModel
+from physdreamer.agent.rssm import SEQUENCE_KEYS
+
+
+def slew_bounds(max_change: float | torch.Tensor, substeps: int) -> torch.Tensor:
+    """How far a slew-limited command can move in ``j = 1 .. substeps`` substeps of at most
+    ``max_change`` each (a float or a ``[D]`` tensor): ``[substeps, 1]`` or ``[substeps, D]``."""
+    steps = torch.arange(1, substeps + 1, dtype=torch.float32)[:, None]
+    return steps * torch.as_tensor(max_change, dtype=torch.float32)
 
 
 def held_slew(
-    command: torch.Tensor,
-    target: torch.Tensor,
-    max_change: float | torch.Tensor,
-    substeps: int,
-    straight_through: bool,
+    command: torch.Tensor, target: torch.Tensor, bounds: torch.Tensor, straight_through: bool
 ) -> torch.Tensor:
-    """The slew-limited ``command [*B, D]`` after each of ``substeps`` substeps towards a held
-    ``target`` (moved by at most ``max_change``, a float or a tensor that broadcasts, per
-    substep): ``[*B, substeps, D]``. With the target held, the command after ``j`` substeps is
-    ``command + clamp(target − command, ±j max_change)``, so all substeps come at once.
+    """The slew-limited ``command [*B, D]`` after each substep towards a held ``target``, with
+    ``bounds`` = :func:`slew_bounds` ``[substeps, 1 | D]``: ``[*B, substeps, D]``. With the
+    target held, the command after ``j`` substeps is ``command + clamp(target − command, ±j
+    max_change)``, so all substeps come at once.
     ``straight_through``: the backward pass treats the limit as absent (gradient 1 w.r.t.
     ``target``), so a saturated actuator still tells the actor which way to push; the exact
     gradient there is 0, which starves imagination of action gradients while the actor explores
     with large, fast-changing actions. The forward value is the same either way."""
-    steps = torch.arange(1, substeps + 1, dtype=command.dtype, device=command.device)[:, None]
-    bound = steps * max_change  # [substeps, D] or [substeps, 1]
     change = (target - command).unsqueeze(-2)
-    limited = torch.maximum(torch.minimum(change, bound), -bound)
+    limited = torch.maximum(torch.minimum(change, bounds), -bounds)
     if straight_through:
         limited = change + (limited - change).detach()
     return command.unsqueeze(-2) + limited
 
 
-def held_lag(initial: torch.Tensor, inputs: torch.Tensor, alpha: float) -> torch.Tensor:
-    """A first-order lag ``y_j = y_{j−1} + alpha (u_j − y_{j−1})`` from ``initial [*B, D]``
-    over ``inputs [*B, n, D]``, all substeps at once: ``y_j = β^j y_0 + Σ_i alpha β^{j−i} u_i``
-    with ``β = 1 − alpha`` (a lower-triangular matrix). Returns ``[*B, n, D]``."""
-    n = inputs.shape[-2]
-    j = torch.arange(n, dtype=inputs.dtype, device=inputs.device)
+def lag_matrices(alpha: float, substeps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first-order lag ``y_j = y_{j−1} + alpha (u_j − y_{j−1})`` over ``n = substeps`` held
+    inputs in closed form, ``y_j = β^j y_0 + Σ_i alpha β^{j−i} u_i`` with ``β = 1 − alpha``:
+    ``(weights [n, n]`` (lower-triangular), ``decay [n, 1])`` for :func:`held_lag`."""
+    j = torch.arange(substeps, dtype=torch.float32)
     beta = 1.0 - alpha
     weights = (alpha * beta ** (j[:, None] - j[None, :])).tril()
-    decay = beta ** (j + 1.0)
-    return decay[:, None] * initial.unsqueeze(-2) + weights @ inputs
+    return weights, (beta ** (j + 1.0))[:, None]
+
+
+def held_lag(
+    initial: torch.Tensor, inputs: torch.Tensor, weights: torch.Tensor, decay: torch.Tensor
+) -> torch.Tensor:
+    """The lag of :func:`lag_matrices` from ``initial [*B, D]`` over ``inputs [*B, n, D]``, all
+    substeps at once: ``[*B, n, D]``."""
+    return decay * initial.unsqueeze(-2) + weights @ inputs
 
 
 def lag_gain(time_constant: float) -> float:
@@ -179,8 +187,12 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         max_thrust = max(abs(t) for t in p.thrust_newton)
         self.thrust_map = PiecewiseLinear(p.thrust_cmd, [t / max_thrust for t in p.thrust_newton])
         self.turn = FrameTurn(3)
-        self._slew = p.slew_per_substep
-        self._alpha = lag_gain(p.thrust_lag)
+        # constants of the actuator's closed form, derived (not in the state dict)
+        bounds = slew_bounds(p.slew_per_substep, self.substeps)
+        self.register_buffer("slew_bounds", bounds, persistent=False)
+        weights, decay = lag_matrices(lag_gain(p.thrust_lag), self.substeps)
+        self.register_buffer("lag_weights", weights, persistent=False)
+        self.register_buffer("lag_decay", decay, persistent=False)
         arm = p.thruster_y
         allocation = max_thrust * torch.tensor([[1.0, 0.0, -arm], [1.0, 0.0, arm]])
         self.register_buffer("allocation", allocation)
@@ -216,6 +228,33 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         parts = (command, thrust) if current is None else (command, thrust, current)
         return nu, self.std.expand_as(nu), nu, torch.cat(parts, -1)
 
+    def filter(
+        self, x: torch.Tensor, actions: torch.Tensor, keep: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """The filter of :class:`DynamicsModel`, batched over the slice: only the actuator
+        (command and thrust, which do not depend on the velocity) runs step by step; each
+        prior's velocity substeps start from the observed ``x_{k-1}`` and run for all ``k`` at
+        once. With a current, whose body-frame direction turns with the velocity, step by
+        step."""
+        if self.has_current:
+            return super().filter(x, actions, keep)
+        batch, steps = keep.shape
+        command = thrust = x.new_zeros(batch, 2)
+        forces, beliefs = [], []
+        for keep_k, action in zip(keep.unsqueeze(-1).unbind(1), actions.unbind(1), strict=True):
+            command, thrust = command * keep_k, thrust * keep_k
+            force, command, thrust = self._actuate(command, thrust, action * keep_k)
+            forces.append(force)
+            beliefs.append(torch.cat([command, thrust], -1))
+        previous = torch.cat([x.new_zeros(batch, 1, x.shape[-1]), x[:, :-1]], 1)
+        previous = previous * keep.unsqueeze(-1)
+        nu, _ = self._move(
+            previous, torch.stack(forces, 1), None, self.linear_damping, self.quadratic_damping
+        )
+        std = self.std.expand_as(x)
+        outs = (nu, std, x, std, x, torch.stack(beliefs, 1))
+        return dict(zip(SEQUENCE_KEYS, outs, strict=True))
+
     def _substeps(
         self,
         nu: torch.Tensor,
@@ -229,13 +268,33 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         """One agent step: ``(ν, command, thrust, body-frame current (c_u, c_v) or None,
         action)`` after ``self.substeps`` substeps, with damping matrices (diagonals) that broadcast
         against ``ν [*B, 3]`` (``[3]``, or ``[*B, 3]`` for per-trajectory parameters)."""
+        forces, command, thrust = self._actuate(command, thrust, action)
+        nu, current = self._move(nu, forces, current, linear_damping, quadratic_damping)
+        return nu, command, thrust, current
+
+    def _actuate(
+        self, command: torch.Tensor, thrust: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The actuator over one agent step with ``action [*B, 2]`` held: the forces of the
+        velocity's substeps ``[*B, SUBSTEPS, 3]`` (each the mean over its control_steps
+        substeps) and the command and thrust after the step ``[*B, 2]``."""
+        commands = held_slew(command, action, self.slew_bounds, self.straight_through)
+        thrusts = held_lag(thrust, self.thrust_map(commands), self.lag_weights, self.lag_decay)
+        forces = (thrusts @ self.allocation).unflatten(-2, (SUBSTEPS, -1)).mean(-2)
+        return forces, commands[..., -1, :], thrusts[..., -1, :]
+
+    def _move(
+        self,
+        nu: torch.Tensor,
+        forces: torch.Tensor,
+        current: torch.Tensor | None,
+        linear_damping: torch.Tensor,
+        quadratic_damping: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Semi-implicit Euler of ``ν [*B, 3]`` under ``forces [*B, SUBSTEPS, 3]``, relative to
+        the body-frame current ``[*B, 2]`` (or None), which turns with the body."""
         if current is not None:  # (c_u, c_v, 0): no yaw component
             current = nn.functional.pad(current, (0, 1))
-        commands = held_slew(command, action, self._slew, self.substeps, self.straight_through)
-        thrusts = held_lag(thrust, self.thrust_map(commands), self._alpha)
-        forces = thrusts @ self.allocation  # [*B, substeps, 3]
-        # the velocity's substeps: SUBSTEPS of control_steps x h, under the mean thrust
-        forces = forces.unflatten(-2, (SUBSTEPS, -1)).mean(-2)
         for force in forces.unbind(-2):
             nu_r = nu if current is None else nu - current
             damping = torch.addcmul(linear_damping, quadratic_damping, nu_r.abs()) * nu_r
@@ -243,8 +302,7 @@ class AnalyticHeronDynamics(AnalyticDynamics):
             nu = self.turn(torch.addcmul(nu, force - damping, self.step_over_mass), turn)
             if current is not None:
                 current = self.turn(current, turn)
-        command, thrust = commands[..., -1, :], thrusts[..., -1, :]
-        return nu, command, thrust, None if current is None else current[..., :2]
+        return nu, None if current is None else current[..., :2]
 
 
 class AnalyticHuskyDynamics(AnalyticDynamics):
@@ -281,6 +339,8 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         self.register_buffer(
             "max_change", torch.tensor([a * SUBSTEP_DT for a in p.max_accel])
         )
+        bounds = slew_bounds(self.max_change, self.substeps)
+        self.register_buffer("slew_bounds", bounds, persistent=False)
         # (u, r) -> (u, 0, r)
         self.register_buffer("twist_to_state", torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]))
 
@@ -304,9 +364,7 @@ class AnalyticHuskyDynamics(AnalyticDynamics):
         ``[*B, 1]`` tensor for per-trajectory parameters)."""
         twist = state[..., 0::2]
         target = action * self.command_scale
-        commands = held_slew(
-            twist + offset, target, self.max_change, self.substeps, self.straight_through
-        )
+        commands = held_slew(twist + offset, target, self.slew_bounds, self.straight_through)
         for command in commands.unbind(-2):
             twist = twist.lerp(command, alpha)
         return twist @ self.twist_to_state, command - twist

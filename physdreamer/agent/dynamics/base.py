@@ -13,6 +13,8 @@ from abc import ABC, abstractmethod
 import torch
 from torch import nn
 
+from physdreamer.agent.rssm import filter_sequence
+
 
 class DynamicsModel(nn.Module, ABC):
     """Interface of the dynamics slot (docs/design.md §4)."""
@@ -41,6 +43,15 @@ class DynamicsModel(nn.Module, ABC):
         """The latent an imagined trajectory starts from, given a filtered one ``[*B, ...]``:
         the same (the randomised slot draws its per-trajectory parameters here)."""
         return state, belief
+
+    def filter(
+        self, x: torch.Tensor, actions: torch.Tensor, keep: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """Filter over a replay slice: ``x [B, K, X]`` the observed proprio, ``actions
+        [B, K, A]`` what the prior step for ``k`` consumes (``a_{k-1}``), ``keep [B, K]``.
+        Returns :data:`~physdreamer.agent.rssm.SEQUENCE_KEYS` -> ``[B, K, ...]``; here step by
+        step (:func:`~physdreamer.agent.rssm.filter_sequence`), a slot may batch it."""
+        return filter_sequence(self, x, actions, keep)
 
     def initial(self, batch_shape: torch.Size, device: torch.device | None = None):
         """Zero latent ``(state [*B, state_dim], belief [*B, belief_dim])``."""

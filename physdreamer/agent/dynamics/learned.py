@@ -63,12 +63,18 @@ class LearnedDynamics(DynamicsModel):
     def decode(self, state: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
         return self.decoder(torch.cat([state, belief], -1))
 
+    def filter(
+        self, x: torch.Tensor, actions: torch.Tensor, keep: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """The filter with the sequence's projections batched (:meth:`RSSM.observe`)."""
+        return self.rssm.observe(x, actions, keep)
+
     def observe(
         self, x: torch.Tensor, actions: torch.Tensor, keep: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """Filter ``x [B, K, X]`` with the previous actions ``[B, K, A]`` (fast path of
-        :meth:`RSSM.observe`); adds ``x_hat [B, K, X]`` decoded from the posteriors."""
-        out = self.rssm.observe(x, actions, keep)
+        """Filter ``x [B, K, X]`` with the previous actions ``[B, K, A]`` (:meth:`filter`);
+        adds ``x_hat [B, K, X]`` decoded from the posteriors."""
+        out = self.filter(x, actions, keep)
         out["x_hat"] = self.decode(out["state"], out["belief"])
         return out
 

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDictBase
 
 from physdreamer.agent.dynamics.base import DynamicsModel
-from physdreamer.agent.rssm import filter_sequence, roll_prior
+from physdreamer.agent.rssm import roll_prior
 from physdreamer.agent.world_model import reset_mask
 
 
@@ -26,7 +26,7 @@ def predict_open_loop(
         )
     keep = reset_mask(batch)[:, :observed]
     prev_action = torch.cat([torch.zeros_like(action[:, :1]), action[:, : observed - 1]], 1)
-    post = filter_sequence(dynamics, proprio[:, :observed], prev_action, keep)
+    post = dynamics.filter(proprio[:, :observed], prev_action, keep)
     inputs = action[:, observed - 1 : observed - 1 + horizon]
     states, beliefs = roll_prior(
         dynamics, post["post_mean"][:, -1], post["belief"][:, -1], inputs, sample=False
