@@ -238,7 +238,7 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         step."""
         if self.has_current:
             return super().filter(x, actions, keep)
-        batch, steps = keep.shape
+        batch = keep.shape[0]
         command = thrust = x.new_zeros(batch, 2)
         forces, beliefs = [], []
         for keep_k, action in zip(keep.unsqueeze(-1).unbind(1), actions.unbind(1), strict=True):
