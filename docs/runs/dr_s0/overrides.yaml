@@ -1,0 +1,4 @@
+- resume=/tmp/pd/out/dr_s0
+- train.env_steps=80000
+- threads=1
+- progress=false

@@ -1,0 +1,4 @@
+- seed=0
+- dynamics=learned
+- threads=1
+- progress=false
