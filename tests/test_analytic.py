@@ -18,6 +18,7 @@ from physdreamer.agent.dynamics.analytic import (
     PiecewiseLinear,
     analytic_dynamics,
 )
+from physdreamer.agent.dynamics.randomised import RandomisedHeronDynamics
 
 CURRENT_DIRECTION = -2.0  # rad, world frame
 CONDITIONS = {"nominal": (1.0, 0.0), "damping_x2": (2.0, 0.0), "current": (1.0, 0.4)}
@@ -178,15 +179,24 @@ def test_initial_belief_holds_the_current_in_the_body_frame():
     assert belief[1, 4:].tolist() == pytest.approx([0.0, 0.4], abs=1e-7)
 
 
-@pytest.mark.parametrize("control_steps", [1, 5])
-def test_the_batched_filter_is_the_step_by_step_one(control_steps):
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: AnalyticHeronDynamics(),
+        lambda: AnalyticHeronDynamics(control_steps=5),
+        lambda: AnalyticHeronDynamics(current_speed=0.4, current_direction=1.0),
+        lambda: RandomisedHeronDynamics(),
+    ],
+    ids=["k1", "k5", "current", "randomised"],
+)
+def test_the_batched_filter_is_the_step_by_step_one(make):
     """The Heron's filter runs the actuator step by step and the velocity for the whole slice
     at once: the same latents as filtering step by step, episode starts inside the slice
-    included."""
+    included; a current or drawn parameters in the belief keep the step-by-step filter."""
     from physdreamer.agent.rssm import filter_sequence
 
     torch.manual_seed(0)
-    model = AnalyticHeronDynamics(control_steps=control_steps)
+    model = make()
     x = 0.5 * torch.randn(4, 12, 3)
     actions = 2 * torch.rand(4, 12, 2) - 1
     keep = torch.ones(4, 12, dtype=torch.bool)

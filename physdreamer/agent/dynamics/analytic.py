@@ -234,9 +234,10 @@ class AnalyticHeronDynamics(AnalyticDynamics):
         """The filter of :class:`DynamicsModel`, batched over the slice: only the actuator
         (command and thrust, which do not depend on the velocity) runs step by step; each
         prior's velocity substeps start from the observed ``x_{k-1}`` and run for all ``k`` at
-        once. With a current, whose body-frame direction turns with the velocity, step by
-        step."""
-        if self.has_current:
+        once. Only when the belief is the actuator alone (4 values): a current, whose
+        body-frame direction turns with the velocity, or parameters drawn into the belief (the
+        randomised slot) filter step by step."""
+        if self.belief_dim != 4:
             return super().filter(x, actions, keep)
         batch = keep.shape[0]
         command = thrust = x.new_zeros(batch, 2)

@@ -136,12 +136,6 @@ class RandomisedHeronDynamics(AnalyticHeronDynamics):
             current = speed * torch.cat([direction.cos(), direction.sin()], -1)
         return state, torch.cat([belief[..., :4], extra, current], -1)
 
-    def filter(
-        self, x: torch.Tensor, actions: torch.Tensor, keep: torch.Tensor
-    ) -> dict[str, torch.Tensor]:
-        """Step by step: the parameters ride in the belief."""
-        return DynamicsModel.filter(self, x, actions, keep)
-
     def prior_step(
         self, state: torch.Tensor, belief: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
