@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- agent.model.explore_scale=5.0
+- agent.model.explore_anneal_updates=4000

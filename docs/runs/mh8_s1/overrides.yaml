@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- agent.model.distance_head=mse
+- agent.model.horizon=8
