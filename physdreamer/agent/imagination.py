@@ -16,6 +16,20 @@ from torch import nn
 from physdreamer.agent.world_model import WorldModel
 
 
+def imagination_start(
+    start: TensorDictBase, world_model: WorldModel
+) -> tuple[tuple[torch.Tensor, ...], torch.Tensor | None]:
+    """What :meth:`WorldModel.imagine_step` starts from, for posterior latents ``start [N]``:
+    the latent parts (the dynamics slot's through its ``imagine_start``) and the start's
+    ``x_hat [N, X]`` (None without a dynamics slot)."""
+    latent = world_model.latent_parts(start)
+    dynamics = world_model.dynamics
+    if dynamics is None:
+        return latent, None
+    x_hat = dynamics.decode(start.get(("dyn", "post_mean")), start.get(("dyn", "belief")))
+    return (*latent[:2], *dynamics.imagine_start(*latent[2:])), x_hat
+
+
 def imagine(
     start: TensorDictBase,
     actor: nn.Module,
@@ -35,12 +49,7 @@ def imagine(
     if horizon < 2:
         raise ValueError(f"horizon must be >= 2, got {horizon}")
     start = start.reshape(-1)
-    latent = world_model.latent_parts(start)
-    dynamics = world_model.dynamics
-    x_hat = None
-    if dynamics is not None:
-        x_hat = dynamics.decode(start.get(("dyn", "post_mean")), start.get(("dyn", "belief")))
-        latent = (*latent[:2], *dynamics.imagine_start(*latent[2:]))
+    latent, x_hat = imagination_start(start, world_model)
     num = start.batch_size[0]
     device = latent[0].device
     noise_shape = (horizon, num, world_model.env_rssm.state_dim)
@@ -63,6 +72,6 @@ def imagine(
         noise=action_noise.transpose(0, 1),
         batch_size=[num, horizon],
     )
-    if dynamics is not None:
+    if world_model.dynamics is not None:
         out["proprio"] = torch.stack(x_hats, 1)
     return out

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from imagined_returns import evaluation_slices  # noqa: E402
 
 from physdreamer.agent.heads import HEADS, make_head  # noqa: E402
+from physdreamer.agent.imagination import imagination_start  # noqa: E402
 from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward  # noqa: E402
 from physdreamer.config import run_folder_config  # noqa: E402
 from physdreamer.results.folders import effective_config  # noqa: E402
@@ -37,27 +38,25 @@ from physdreamer.runs.checkpoint import load_checkpoint  # noqa: E402
 from physdreamer.runs.replay import reopen_replay, sample_slices  # noqa: E402
 from physdreamer.runs.run import Run  # noqa: E402
 
+SETTLED = 8  # decisions after which the filter has settled: the posterior reads start there
 STARTS = (8, 16, 24)
 
 
-def posterior_reads(model, batch) -> tuple[torch.Tensor, torch.Tensor]:
-    """Filtered features ``[N, F]`` (decisions 8 on, where the filter has settled) and the true
-    distances ``[N]`` of ``batch [B, T]``."""
-    features = model.feature(model.observe(batch))[:, 1:]
-    return features[:, 8:].flatten(0, 1), batch.get(("next", "distance"))[:, 8:].reshape(-1)
+def posterior_reads(model, batch, latents) -> tuple[torch.Tensor, torch.Tensor]:
+    """Filtered features ``[N, F]`` (from decision :data:`SETTLED` on) and the true distances
+    ``[N]`` of ``batch [B, T]``, whose filtered ``latents [B, T + 1]`` are given."""
+    features = model.feature(latents)[:, 1:]
+    return (features[:, SETTLED:].flatten(0, 1),
+            batch.get(("next", "distance"))[:, SETTLED:].reshape(-1))
 
 
-def imagined_reads(model, batch, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+def imagined_reads(model, batch, latents, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Prior features ``[N, F]`` ``horizon`` decisions open loop on the slice's own actions from
     each of :data:`STARTS` (the environment prior sampled, as imagination does), and the true
     distances ``[N]`` there."""
-    latents, dynamics = model.observe(batch), model.dynamics
     features, truths = [], []
     for t0 in STARTS:
-        start = latents[:, t0]
-        parts = model.latent_parts(start)
-        x_hat = dynamics.decode(start.get(("dyn", "post_mean")), start.get(("dyn", "belief")))
-        parts = (*parts[:2], *dynamics.imagine_start(*parts[2:]))
+        parts, x_hat = imagination_start(latents[:, t0], model)
         for h in range(horizon):
             noise = torch.randn(parts[0].shape[0], model.env_rssm.state_dim)
             parts, x_hat = model.imagine_step(parts, x_hat, batch.get("action")[:, t0 + h], noise)
@@ -93,21 +92,25 @@ def main() -> None:
     optimiser = torch.optim.Adam([p for h in heads.values() for p in h.parameters()], 1e-3)
     for _ in range(args.updates):
         with torch.no_grad():
-            features, truth = posterior_reads(model, sample_slices(replay))
+            batch = sample_slices(replay)
+            features, truth = posterior_reads(model, batch, model.observe(batch))
         inputs = features[:, :width]
         loss = sum(h.nll(h(inputs), truth[:, None]).mean() for h in heads.values())
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
-    readers = {"own head": lambda f: model.predict_distance(f)}
+    readers = {"own head": model.predict_distance}
     readers |= {name: (lambda f, h=h: h.predict(h(f[:, :width]))) for name, h in heads.items()}
     with torch.no_grad():
         held_out = sample_slices(replay)
         path = evaluation_slices(cfg, agent, "scripted")
+        path_latents = model.observe(path)
         sets = {
-            "replay, posterior": posterior_reads(model, held_out),
-            "on-line path, posterior": posterior_reads(model, path),
-            f"on-line path, imagined {agent.horizon}": imagined_reads(model, path, agent.horizon),
+            "replay, posterior": posterior_reads(model, held_out, model.observe(held_out)),
+            "on-line path, posterior": posterior_reads(model, path, path_latents),
+            f"on-line path, imagined {agent.horizon}": imagined_reads(
+                model, path, path_latents, agent.horizon
+            ),
         }
         print(f"{args.run_dir} (fresh heads: {args.updates} updates on its replay)")
         print(f"{'states':28s} {'head':22s} {'|d_hat - d| (m)':>16s} {'r_distance':>11s} "
