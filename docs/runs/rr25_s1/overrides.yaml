@@ -1,0 +1,6 @@
+- seed=1
+- threads=1
+- progress=false
+- train.updates_per_episode=25
+- train.env_steps=120000
+- train.eval_every_episodes=8
