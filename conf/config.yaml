@@ -33,6 +33,7 @@ learner:
   model_lr: 2.0e-3
   value_lr: 8.0e-4
   actor_lr: 3.0e-4
+  precision: fp32   # bf16: autocast where the CPU has AVX-512-BF16 or AMX; auto: bf16 where it has
 eval:
   episodes: 3
 

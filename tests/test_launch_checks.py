@@ -30,9 +30,12 @@ REFUSED = [
     (["seed.x=1"], "seed.x: seed is a value"),
     (["train.batch_size=0"], "train.batch_size must be >= 1"),
     (["dynamics=frozen"], "dynamics=frozen needs dynamics.checkpoint"),
+    (["learner.precision=fp16"], "learner.precision must be one of ('fp32', 'bf16', 'auto')"),
 ]
 if not torch.cuda.is_available():
     REFUSED.append((["device=cuda"], "device=cuda but no CUDA device is available"))
+if not (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()):
+    REFUSED.append((["learner.precision=bf16"], "learner.precision=bf16 needs a CPU with"))
 if importlib.util.find_spec("tensorboard") is None:
     REFUSED.append((["logger=tensorboard"], "pip install 'physdreamer[tensorboard]'"))
 

@@ -1,5 +1,6 @@
 """The learner: frozen slot untouched and gradient isolation, the learned slot's schedule,
-transfer mode, exact checkpoint round trip, and dynamics pretraining vs constant velocity."""
+transfer mode, exact checkpoint round trip, dynamics pretraining vs constant velocity, and bf16
+autocast against fp32."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, sa
 from physdreamer.agent.dynamics.prediction import predict_open_loop
 from physdreamer.agent.learner import Learner, pretrain_dynamics
 from physdreamer.agent.losses import DynamicsLoss, KLOptions
+from physdreamer.agent.precision import bf16_supported, resolve_precision
 from physdreamer.agent.world_model import observed_sequence, previous_sequence, reset_mask
 from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.runs.pretrain import weight_average
@@ -305,3 +307,39 @@ def test_held_pretraining_data_is_piecewise_constant_random_actions(tmp_path):
                            "pretrain.policy=scripted")
     controller = collect_pretraining(scripted, tmp_path / "scripted", 500, 2, 50)[:500]["action"]
     assert not torch.allclose(actions, controller)
+
+
+def test_precision_names_resolve_by_the_hardware():
+    supported = bf16_supported("cpu")
+    assert resolve_precision("fp32", "cpu") == "fp32"
+    assert resolve_precision("auto", "cpu") == ("bf16" if supported else "fp32")
+    if supported:
+        assert resolve_precision("bf16", "cpu") == "bf16"
+    else:
+        with pytest.raises(ValueError, match="AVX-512-BF16 or AMX"):
+            resolve_precision("bf16", "cpu")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        resolve_precision("fp16", "cpu")
+
+
+@pytest.mark.skipif(not bf16_supported("cpu"), reason="this CPU has no bf16 arithmetic")
+def test_bf16_update_follows_the_fp32_gradients_with_fp32_heads_and_kl(sim_batch):
+    batch = sim_batch(batch=4, length=12)
+    grads, losses = {}, {}
+    for precision in ("fp32", "bf16"):
+        torch.manual_seed(0)
+        agent = make_agent("physdreamer", "analytic")
+        learner = Learner(agent, precision=precision)
+        torch.manual_seed(1)
+        with learner._autocast():
+            terms, latents = learner.world_model_loss(batch)
+            trajectory = learner.actor_loss(latents)[1]
+        assert all(v.dtype == torch.float32 for v in terms.values())  # the KL and heads in fp32
+        assert trajectory["state_value"].dtype == torch.float32
+        total = sum(v for k, v in terms.items() if k.startswith("loss_"))
+        flat = torch.autograd.grad(total, learner.params["model"], allow_unused=True)
+        grads[precision] = torch.cat([g.flatten() for g in flat if g is not None])
+        losses[precision] = total.detach()
+    assert not torch.equal(grads["fp32"], grads["bf16"])  # the matmuls did run in bf16
+    assert torch.nn.functional.cosine_similarity(grads["fp32"], grads["bf16"], 0) > 0.999
+    assert torch.allclose(losses["fp32"], losses["bf16"], rtol=1e-2)

@@ -38,7 +38,10 @@ class MSEHead(nn.Module):
         self.net = mlp(in_dim, out_dim, layers, units)
 
     def forward(self, feature: torch.Tensor) -> torch.Tensor:
-        return self.net(feature)
+        """Always in fp32, also under bf16 autocast: a value or distance read from bf16 logits
+        would be off by up to ~0.5 % of itself."""
+        with torch.autocast(feature.device.type, enabled=False):
+            return self.net(feature.float())
 
     def predict(self, raw: torch.Tensor) -> torch.Tensor:
         return raw

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from physdreamer.agent.dynamics.learned import LearnedDynamics
 from physdreamer.agent.exploration import DisagreementLoss
 from physdreamer.agent.losses import DynamicsLoss, KLOptions
+from physdreamer.agent.precision import autocast, resolve_precision
 
 OPTIMIZERS = ("model", "dynamics", "actor", "value", "explore")
 
@@ -66,6 +67,9 @@ class Learner:
     reconstruction (:class:`DynamicsLoss`).
     ``train_env_model=False`` (transfer): encoder, environment RSSM and laser decoder are in no
     optimizer and run without gradient; the reward head trains iff ``train_reward``.
+    ``precision``: the losses' forward passes in exact "fp32", in "bf16" autocast, or "auto"
+    (bf16 where the hardware has it; ``physdreamer.agent.precision``); ``self.precision`` is
+    the resolved one.
     """
 
     def __init__(
@@ -82,8 +86,11 @@ class Learner:
         dynamics_overshoot: int = 0,
         train_env_model: bool = True,
         train_reward: bool = True,
+        precision: str = "fp32",
     ) -> None:
         dynamics = agent.dynamics
+        self.device_type = next(agent.parameters()).device.type
+        self.precision = resolve_precision(precision, self.device_type)
         self.trains_dynamics = dynamics is not None and dynamics.trainable
         if self.trains_dynamics and (dynamics_train_every < 1 or dynamics_train_steps < 0):
             raise ValueError(
@@ -120,6 +127,9 @@ class Learner:
         self.num_updates = 0
         self.num_dynamics_updates = 0
 
+    def _autocast(self):
+        return autocast(self.precision, self.device_type)
+
     def _step(self, name: str, loss: torch.Tensor, retain_graph: bool = False) -> torch.Tensor:
         return clipped_step(
             self.optimizers[name], self.params[name], loss, self.grad_clip, retain_graph
@@ -148,12 +158,14 @@ class Learner:
     def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
         """World-model step (validates ``batch`` first); counts an update. Returns its metrics
         and the detached posterior latents ``[B, T + 1]``."""
-        losses, latents = self.world_model_loss(batch)
+        with self._autocast():
+            losses, latents = self.world_model_loss(batch)
         metrics = dict(losses.items())
         if self.optimizers["model"] is not None:
             metrics["grad_norm_model"] = self._step("model", _sum_losses(losses))
         if self.explore_loss is not None:  # the ensemble, on the same (detached) latents
-            explore = self.explore_loss(latents, batch.get("action"))
+            with self._autocast():
+                explore = self.explore_loss(latents, batch.get("action"))
             self._step("explore", explore["loss_explore"])
             metrics |= dict(explore.items())
         self.num_updates += 1
@@ -168,7 +180,8 @@ class Learner:
         returns their mean losses."""
         history = []
         for _ in range(self.dynamics_train_steps):
-            losses = self.dynamics_loss(sample())
+            with self._autocast():
+                losses = self.dynamics_loss(sample())
             self._step("dynamics", _sum_losses(losses))
             self.num_dynamics_updates += 1
             history.append(losses.detach())
@@ -178,13 +191,15 @@ class Learner:
         """Actor step through imagination from ``latents``; returns its metrics and the
         imagined trajectory for :meth:`update_value` (whose value predictions share this graph,
         hence ``retain_graph``)."""
-        losses, trajectory = self.actor_loss(latents)
+        with self._autocast():
+            losses, trajectory = self.actor_loss(latents)
         grad_norm = self._step("actor", losses["loss_actor"], retain_graph=True)
         return dict(losses.items()) | {"grad_norm_actor": grad_norm}, trajectory
 
     def update_value(self, trajectory: TensorDict) -> dict[str, torch.Tensor]:
         """Value step on the imagined ``trajectory``; then the slow value's EMA."""
-        losses = self.value_loss(trajectory)
+        with self._autocast():
+            losses = self.value_loss(trajectory)
         grad_norm = self._step("value", _sum_losses(losses))
         slow = self.agent.slow_value
         if slow is not None:

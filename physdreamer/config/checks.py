@@ -147,15 +147,23 @@ def check_schema_keys(cfg: DictConfig) -> None:
 
 
 def check_machine(cfg: DictConfig) -> None:
-    """What the config asks of this machine: CUDA for ``device=cuda``, the logger's package."""
-    device = str(cfg.device)
-    if device.startswith("cuda"):
-        import torch
+    """What the config asks of this machine: CUDA for ``device=cuda``, bf16 arithmetic for
+    ``learner.precision=bf16`` (as ``physdreamer.agent.precision`` detects it), the logger's
+    package."""
+    import torch
 
-        if not torch.cuda.is_available():
-            raise ValueError(
-                f"device={device} but no CUDA device is available (device=auto or cpu)"
-            )
+    device = str(cfg.device)
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device={device} but no CUDA device is available (device=auto or cpu)")
+    on_cpu = not device.startswith("cuda") and not (device == "auto" and torch.cuda.is_available())
+    bf16 = str(OmegaConf.select(cfg, "learner.precision", default="fp32")) == "bf16"
+    if bf16 and on_cpu and not (
+        torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+    ):
+        raise ValueError(
+            "learner.precision=bf16 needs a CPU with AVX-512-BF16 or AMX; this one has neither "
+            "(learner.precision=fp32 or auto)"
+        )
     backend = str(cfg.logger.backend)
     if backend in LOGGER_PACKAGES:
         module, extra = LOGGER_PACKAGES[backend]

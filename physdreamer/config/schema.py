@@ -130,6 +130,8 @@ class LearnerConf:
     actor_lr: float = 8e-5
     value_lr: float = 8e-5
     grad_clip: float = 100.0
+    # fp32 (exact) | bf16 (autocast; needs AVX-512-BF16 or AMX) | auto (bf16 where the CPU has it)
+    precision: str = "fp32"
 
 
 @dataclass

@@ -196,6 +196,7 @@ def validate(cfg: DictConfig) -> None:
         ("pretrain.policy", ("scripted", "mixed", "noisy", "random", "held")),
         ("train.prefill_policy", ("random", "mixed")),
         ("eval.lake", ("evaluation", "random", "held_out")),
+        ("learner.precision", ("fp32", "bf16", "auto")),
     ):
         if OmegaConf.select(cfg, key) not in choices:
             raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")

@@ -15,7 +15,8 @@ Agents take turns (one update each, round robin) so that a machine whose speed d
 affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
 ``dynamics``), ``actor`` (imagination and its backward), ``value``. The learned slot trains on
 its schedule (every 10th update runs 50 dynamics steps): the median is the typical update,
-``mean`` amortises them.
+``mean`` amortises them. Where the CPU multiplies bf16 in hardware, the default also runs
+with ``learner.precision=bf16`` (autocast) as a row of its own.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from physdreamer.agent import DreamerAgent, PhysDreamerAgent  # noqa: E402
 from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, save_dynamics  # noqa: E402
 from physdreamer.agent.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
 from physdreamer.agent.learner import Learner  # noqa: E402
+from physdreamer.agent.precision import bf16_supported  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
@@ -176,6 +178,10 @@ def main() -> None:
     torch.manual_seed(0)
     sizes = dict(batch_size=args.batch, seq_len=args.seq)
     presets = dict(PRESETS)
+    if bf16_supported("cpu"):
+        presets["the default, bf16 autocast"] = ["learner.precision=bf16"]
+    else:
+        print("no bf16 row: this CPU has neither AVX-512-BF16 nor AMX")
     for variant in args.variant:
         label, _, overrides = variant.partition("=")
         presets[label] = overrides.split()

@@ -20,7 +20,11 @@ def gaussian_kl(
     prior_mean: torch.Tensor,
     prior_std: torch.Tensor,
 ) -> torch.Tensor:
-    """KL(post || prior) of diagonal Gaussians, summed over the last dim: ``[*B, D] -> [*B]``."""
+    """KL(post || prior) of diagonal Gaussians, summed over the last dim: ``[*B, D] -> [*B]``;
+    in fp32 also for bf16 inputs (from autocast)."""
+    post_mean, post_std, prior_mean, prior_std = (
+        t.float() for t in (post_mean, post_std, prior_mean, prior_std)
+    )
     var_ratio = (post_std / prior_std).square()
     mahalanobis = ((post_mean - prior_mean) / prior_std).square()
     return 0.5 * (var_ratio + mahalanobis - 1.0 - var_ratio.log()).sum(-1)
