@@ -20,7 +20,7 @@ defaults:
 
 velocity_reward: analytic     # r_velocity from the imagined velocity (learned: the reward head's)
 train:
-  env_steps: 40000
+  env_steps: 60000   # room for 10,000 steps of hold after competence at up to 50,000
   prefill_episodes: 20
   prefill_policy: random
   prefill_hold: 25

@@ -61,7 +61,7 @@ def test_the_default_learns_from_held_random_actions_and_demonstrations_change_o
     default, demos = compose_cfg(), compose_cfg("experiment=demonstrations")
     assert default.dynamics.name == "analytic" and default.velocity_reward == "analytic"
     assert default.train.prefill_policy == "random" and default.train.prefill_hold == 25
-    assert default.train.prefill_episodes == 20 and default.train.env_steps == 40_000
+    assert default.train.prefill_episodes == 20 and default.train.env_steps == 60_000
     assert default.learner.value_lr == 8e-4 and default.learner.actor_lr == 3e-4
     model = default.agent.model
     assert model.actor == "bounded_normal" and model.distance_head == "twohot_linear"
@@ -69,7 +69,7 @@ def test_the_default_learns_from_held_random_actions_and_demonstrations_change_o
     assert model.action_repeat == 5 and default.pretrain.policy == "held"
     assert demos.train.prefill_policy == "mixed" and demos.train.env_steps == 30_000
     assert demos.agent.model.action_repeat == 1  # the controller acts every env step
-    demos.train.prefill_policy, demos.train.env_steps = "random", 40_000
+    demos.train.prefill_policy, demos.train.env_steps = "random", 60_000
     demos.agent.model.action_repeat = 5
     assert demos == default  # nothing else
     # the figure presets train the default's agent; the paper's values are experiment=paper

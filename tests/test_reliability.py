@@ -398,7 +398,7 @@ def test_resume_alone_continues_the_run_with_its_own_settings(tmp_path: Path):
     ok(launch(*FAST, "train.plots=false", "dynamics=analytic", "agent.model.gamma=0.9",
               f"hydra.run.dir={run}"))
     overrides = (run / ".hydra" / "overrides.yaml").read_bytes()
-    ok(launch(f"resume={run}"))  # finished: the run's 500 steps, not the default's 40,000
+    ok(launch(f"resume={run}"))  # finished: the run's 500 steps, not the default's 60,000
     assert read_checkpoint(run / "checkpoint.pt")["counters"]["env_steps"] == 500
     assert OmegaConf.load(run / ".hydra" / "config.yaml").train.env_steps == 500
     ok(launch("threads=1", "train.env_steps=1000", f"resume={run}"))

@@ -20,7 +20,7 @@ footer: |
   Keys users change most:
     experiment=smoke|demonstrations|paper|fig4_robustness|fig5_transfer   a preset
     seed=0                       the run's seed
-    train.env_steps=40000        environment steps in all (whole 500-step episodes)
+    train.env_steps=60000        environment steps in all (whole 500-step episodes)
     resume=<run folder>          continue a run with its own settings
     run_dir=<run folder>         the run mode=eval evaluates
     eval.lake=evaluation         evaluation | held_out | random lakes
