@@ -1,0 +1,5 @@
+- seed=2
+- threads=1
+- progress=false
+- train.env_steps=60000
+- learner.precision=bf16
