@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- train.env_steps=60000
+- agent.model.distance_head=mse
