@@ -67,7 +67,10 @@ def test_no_evaluation_before_the_first_update_and_each_logs_where_the_time_went
     rows = {name: float(value) for step, _, name, value in metric_values(run) if step == "1500"}
     phases = ("collect", "update", "sample", "evaluate", "checkpoint")
     shares = [rows[f"time/{phase}_share"] for phase in phases]
-    assert all(0 < share < 1 for share in shares) and sum(shares) <= 1.05
+    # time/wall_s counts whole seconds, so the shares of a run this short may sum past 1 by
+    # up to 1 s / wall_s
+    assert all(0 < share < 1 for share in shares)
+    assert sum(shares) <= 1.05 + 1.0 / rows["time/wall_s"]
     for phase in phases:
         assert rows[f"time/{phase}_s"] == pytest.approx(
             rows[f"time/{phase}_share"] * rows["time/wall_s"], rel=0.05, abs=1.0)
