@@ -9,6 +9,8 @@ import pytest
 import torch
 from conftest import launch
 
+from physdreamer.agent.precision import bf16_supported
+
 REFUSED = [
     (["+train.env_step=100"], "train.env_step: unknown key 'env_step' in train; accepted:"),
     (["train.env_step=100"], "train.env_step: unknown key 'env_step' in train; accepted:"),
@@ -34,7 +36,7 @@ REFUSED = [
 ]
 if not torch.cuda.is_available():
     REFUSED.append((["device=cuda"], "device=cuda but no CUDA device is available"))
-if not (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()):
+if not bf16_supported("cpu"):
     REFUSED.append((["learner.precision=bf16"], "learner.precision=bf16 needs a CPU with"))
 if importlib.util.find_spec("tensorboard") is None:
     REFUSED.append((["logger=tensorboard"], "pip install 'physdreamer[tensorboard]'"))
