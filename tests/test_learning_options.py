@@ -152,30 +152,6 @@ def test_distance_reward_equals_the_simulator():
     np.testing.assert_allclose(got, expected, atol=1e-5)
 
 
-def test_straight_through_rewards_keep_the_values_and_give_a_gradient_on_the_flat_pieces():
-    speeds = torch.tensor([-0.8, -0.3, 0.4, 1.2], requires_grad=True)  # two on the plateau
-    distances = torch.tensor([2.0, 9.0, 10.5, 17.0], requires_grad=True)  # two below the floor
-    for reward, inputs, flat_pieces, extension_gradient in (
-        (lambda st: velocity_reward(speeds, 0.8, st), speeds, [True, True, False, False],
-         [1.25, 1.25, 1.25, -1.25]),
-        (lambda st: distance_reward(distances, 10.0, st), distances, [True, False, False, True],
-         [20.0, 2.5, -1.25, -17.5]),
-    ):
-        exact, through = reward(False), reward(True)
-        torch.testing.assert_close(through, exact)
-        (exact_grad,) = torch.autograd.grad(exact.sum(), inputs)
-        (through_grad,) = torch.autograd.grad(through.sum(), inputs)
-        flat = exact_grad == 0
-        assert flat.tolist() == flat_pieces
-        torch.testing.assert_close(through_grad, torch.tensor(extension_gradient))
-        torch.testing.assert_close(through_grad[~flat], exact_grad[~flat])
-    agent = make_agent("physdreamer", "analytic", distance_reward="head",
-                       velocity_reward="analytic", reward_gradient="straight_through")
-    assert agent.world_model.straight_through
-    with pytest.raises(ValueError, match="reward_gradient"):
-        make_agent("physdreamer", "analytic", reward_gradient="smooth")
-
-
 def test_distance_head_learns_the_distance_and_replaces_the_reward_head(sim_batch):
     torch.manual_seed(0)
     agent = make_agent("physdreamer", "analytic", distance_reward="head",

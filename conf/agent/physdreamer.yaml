@@ -37,8 +37,6 @@ model:
   distance_head: twohot_linear  # mse | symlog | twohot | twohot_linear (0.12 m bins; null: as reward_head)
   distance_overshoot: 15        # steps of open-loop prior rollout the distance head also learns on (0: none)
   distance_scale: 1.0           # weight of the distance head's losses (both) in the world model's loss
-  reward_gradient: exact        # exact | straight_through (imagination's computed rewards: the gradient
-                                # of their continuous extension on the reversing plateau and the -20 floor)
   decode_stride: 2              # the decoder reconstructs every k-th step of a sequence (1: all, v1)
   reward_input: env_and_dyn     # or env_and_x: transfer then keeps the reward head (no retraining).
                                 # With velocity_reward=analytic and distance_reward=head

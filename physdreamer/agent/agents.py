@@ -90,7 +90,6 @@ class _Agent(nn.Module):
         distance_head: str | None = None,
         distance_overshoot: int = 0,
         distance_scale: float = 1.0,
-        reward_gradient: str = "exact",
         decode_stride: int = 1,
         horizon: int = 15,
         gamma: float = 0.97,
@@ -144,7 +143,7 @@ class _Agent(nn.Module):
             options=dict(
                 reward_input=reward_input, x_hat_timing=x_hat_timing, laser_target=laser_target,
                 laser_std=laser_std, velocity_reward=velocity_reward, target_speed=target_speed,
-                distance_reward=distance_reward, reward_gradient=reward_gradient,
+                distance_reward=distance_reward,
             ),
         )
         # behaviour: the actor and the value (with its slow copy) on the world model's feature

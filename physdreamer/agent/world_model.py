@@ -44,35 +44,19 @@ X_HAT_TIMINGS = ("previous", "current")
 LASER_TARGETS = ("inverse", "range")
 VELOCITY_REWARDS = ("learned", "analytic")
 DISTANCE_REWARDS = ("learned", "head")
-REWARD_GRADIENTS = ("exact", "straight_through")
 
 
-def _with_gradient_of(reward: torch.Tensor, extension: torch.Tensor) -> torch.Tensor:
-    """``reward``'s values with the gradient of ``extension``, its continuous extension across
-    the flat pieces (a straight-through estimator)."""
-    return extension + (reward - extension).detach()
-
-
-def distance_reward(
-    distance: torch.Tensor, target_distance: float, straight_through: bool = False
-) -> torch.Tensor:
-    """The simulator's ``r_distance`` (``envs.shore_following.distance_reward``) in torch.
-    ``straight_through``: below the -20 floor the gradient is the parabola's, not 0."""
+def distance_reward(distance: torch.Tensor, target_distance: float) -> torch.Tensor:
+    """The simulator's ``r_distance`` (``envs.shore_following.distance_reward``) in torch."""
     error = target_distance - distance
-    parabola = 2.5 * (1.0 - 0.5 * error.square())
-    reward = parabola.clamp_min(DISTANCE_REWARD_FLOOR)
-    return _with_gradient_of(reward, parabola) if straight_through else reward
+    return (2.5 * (1.0 - 0.5 * error.square())).clamp_min(DISTANCE_REWARD_FLOOR)
 
 
-def velocity_reward(
-    forward_speed: torch.Tensor, target_speed: float, straight_through: bool = False
-) -> torch.Tensor:
+def velocity_reward(forward_speed: torch.Tensor, target_speed: float) -> torch.Tensor:
     """The simulator's ``r_velocity`` (``envs.shore_following.velocity_reward``) in torch:
-    ``forward_speed [*B, 1]`` -> ``[*B, 1]``, differentiable. ``straight_through``: on the
-    reversing plateau the gradient is the linear piece's, not 0."""
-    linear = 1.0 - (target_speed - forward_speed).abs() / target_speed
-    reward = torch.where(forward_speed <= REVERSING_SPEED, REVERSING_REWARD, linear)
-    return _with_gradient_of(reward, linear) if straight_through else reward
+    ``forward_speed [*B, 1]`` -> ``[*B, 1]``, differentiable."""
+    reward = 1.0 - (target_speed - forward_speed).abs() / target_speed
+    return torch.where(forward_speed <= REVERSING_SPEED, REVERSING_REWARD, reward)
 
 
 def reward_input_dim(
@@ -125,9 +109,6 @@ class WorldModel(nn.Module):
     distance to the shore ``d`` from ``S_env`` alone (a smooth regression target, where
     ``r_distance`` has a -20 cliff), and ``r_distance`` is computed from ``d_hat``. The reward
     head learns what is left of ``r`` (``r_distance`` as a diagnostic when nothing is left).
-    ``reward_gradient``: the computed rewards' gradient in imagination, "exact" (0 on the
-    reversing plateau and below the distance floor) or "straight_through" (there the gradient
-    of the continuous extension; the values are the same).
     """
 
     def __init__(
@@ -150,11 +131,9 @@ class WorldModel(nn.Module):
         velocity_reward: str = "learned",
         target_speed: float = 1.0,
         distance_reward: str = "learned",
-        reward_gradient: str = "exact",
     ) -> None:
         super().__init__()
         _check_choice("distance_reward", distance_reward, DISTANCE_REWARDS)
-        _check_choice("reward_gradient", reward_gradient, REWARD_GRADIENTS)
         if (distance_reward == "head") != (distance_head is not None):
             raise ValueError("distance_reward='head' needs a distance_head, and only it uses one")
         _check_choice("env_input", env_input, ENV_INPUTS)
@@ -180,7 +159,6 @@ class WorldModel(nn.Module):
         self.laser_target_kind, self.laser_std = laser_target, laser_std
         self.velocity_reward, self.target_speed = velocity_reward, target_speed
         self.distance_head = distance_head
-        self.straight_through = reward_gradient == "straight_through"
 
     @property
     def env_feature_dim(self) -> int:
@@ -245,15 +223,11 @@ class WorldModel(nn.Module):
         """Mean reward ``[*B, 1]`` (deterministic) of latents ``feature [*B, F]`` whose decoded
         or observed proprio is ``proprio [*B, X]`` (None for the baselines)."""
         if self.distance_head is not None:
-            reward = distance_reward(
-                self.predict_distance(feature), TARGET_DISTANCE, self.straight_through
-            )
+            reward = distance_reward(self.predict_distance(feature), TARGET_DISTANCE)
         else:
             reward = self.reward_head.predict(self.reward_raw(feature, proprio))
         if self.velocity_reward == "analytic":
-            reward = reward + velocity_reward(
-                proprio[..., :1], self.target_speed, self.straight_through
-            )
+            reward = reward + velocity_reward(proprio[..., :1], self.target_speed)
         elif self.distance_head is not None:  # the reward head learns r_velocity
             reward = reward + self.reward_head.predict(self.reward_raw(feature, proprio))
         return reward
