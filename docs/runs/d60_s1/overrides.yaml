@@ -1,0 +1,3 @@
+- seed=1
+- threads=1
+- progress=false

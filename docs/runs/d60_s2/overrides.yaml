@@ -1,0 +1,3 @@
+- seed=2
+- threads=1
+- progress=false
