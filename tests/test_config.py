@@ -120,11 +120,19 @@ def test_typo_and_wrong_type_fail_naming_the_key():
         schema.validate(bad)
 
 
-def test_the_mirrored_share_is_a_share():
-    schema.validate(compose_cfg("train.mirror_share=0.5"))
+@pytest.mark.parametrize("key", ["train.mirror_share", "agent.model.explore_segments"])
+def test_a_share_is_a_share(key):
+    schema.validate(compose_cfg(f"{key}=0.5"))
     for value, message in (("1.5", "must be <= 1, got 1.5"), ("-0.1", "must be >= 0, got -0.1")):
-        with pytest.raises(ValueError, match=f"train.mirror_share {message}"):
-            schema.validate(compose_cfg(f"train.mirror_share={value}"))
+        with pytest.raises(ValueError, match=f"{key} {message}"):
+            schema.validate(compose_cfg(f"{key}={value}"))
+
+
+def test_the_exploring_noise_correlation_is_below_one():
+    schema.validate(compose_cfg("agent.model.explore_correlation=0.9"))
+    for value, message in (("1.0", "must be < 1, got 1.0"), ("-0.1", "must be >= 0, got -0.1")):
+        with pytest.raises(ValueError, match=f"agent.model.explore_correlation {message}"):
+            schema.validate(compose_cfg(f"agent.model.explore_correlation={value}"))
 
 
 def test_dynamics_overshoot_is_refused_where_it_would_train_nothing_or_not_fit():

@@ -1,7 +1,9 @@
 """The exploration bonus (Plan2Explore's ensemble disagreement): members agree where they were
 trained and disagree elsewhere, the bonus anneals, and the batched ensemble equals its members
 evaluated one by one. The acting policy's held random segments (ez-greedy): each holds one
-uniform random action for its decisions, restarts at a reset, and the filter reads it."""
+uniform random action for its decisions, restarts at a reset, and the filter reads it. The
+correlated sampling noise: an AR(1) process in the decisions, fresh at a reset, and the action
+is the actor's sample from it."""
 
 from __future__ import annotations
 
@@ -127,3 +129,34 @@ def test_without_random_segments_the_policy_keeps_no_segment_state(tmp_path):
     with pytest.raises(ValueError, match="positive multiple"):
         make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=4,
                    explore_segments=0.5, explore_segment_steps=0)
+
+
+def test_correlated_noise_is_ar1_in_the_decisions_fresh_at_a_reset_and_drives_the_sample(
+    tmp_path,
+):
+    torch.manual_seed(0)
+    rho = 0.9
+    # decisions every 2 env steps, episodes of 40 env steps = 20 decisions
+    agent = make_agent("physdreamer", "analytic", tmp_path=tmp_path, action_repeat=2,
+                       explore_correlation=rho, explore_noise=0.0)
+    data = collect_episodes(agent, 400, episode_steps=40)
+    noise = data["next", "recurrent", "explore", "noise"][::2]  # one row per decision
+    assert (data["next", "recurrent", "explore", "noise"][1::2] == noise).all()  # held
+    decisions = noise.reshape(10, 20, 2)
+    within = decisions[:, 1:], decisions[:, :-1]
+    lag1 = (within[0] * within[1]).mean() / decisions.pow(2).mean()
+    across = (decisions[1:, 0] * decisions[:-1, -1]).mean() / decisions.pow(2).mean()
+    assert lag1 > 0.7 and abs(across) < 0.5, (lag1, across)
+    assert 0.5 < decisions.var() < 1.6  # the policy's own (standard-normal) marginal
+    # the action taken is the actor's sample from that noise on the filtered feature
+    feature = agent.world_model.feature(data["next", "recurrent"])[::2]
+    torch.testing.assert_close(agent.actor.sample(feature, noise), data["action"][::2])
+    # white sampling keeps no noise state; the evaluation (the mode) draws none
+    white = collect_episodes(make_agent("physdreamer", "analytic", tmp_path=tmp_path,
+                                        action_repeat=2), 8, episode_steps=8)
+    assert "explore" not in white["recurrent"].keys()
+    mode = collect_episodes(agent, 8, episode_steps=8, explore=False)
+    feature = agent.world_model.feature(mode["next", "recurrent"])
+    torch.testing.assert_close(agent.actor.mode(feature), mode["action"])
+    with pytest.raises(ValueError, match="explore_correlation must be in"):
+        make_agent("physdreamer", "analytic", tmp_path=tmp_path, explore_correlation=1.0)

@@ -58,4 +58,5 @@ model:
   explore_anneal_updates: 0     # updates over which that weight falls linearly to 0 (0: constant)
   explore_segments: 0.0         # chance per decision of starting a held uniform random action while collecting (ez-greedy; 0: none)
   explore_segment_steps: 25     # env steps each such action is held (a multiple of action_repeat)
+  explore_correlation: 0.0      # correlation of the sampling noise between decisions while collecting (AR(1); 0: white, v1)
   action_repeat: 5              # env steps each decision is held: the model's, H's and gamma's step (1: every env step, v1)

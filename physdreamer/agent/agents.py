@@ -46,7 +46,8 @@ class _Agent(nn.Module):
     ``explore_scale`` / ``explore_anneal_updates`` weight Plan2Explore's disagreement bonus
     (:class:`~physdreamer.agent.exploration.Disagreement`; 0: none); ``explore_segments`` is
     the acting policy's chance per decision of starting an ``explore_segment_steps``-long held
-    uniform random action (:class:`~physdreamer.agent.policy.FilterPolicy`; 0: none).
+    uniform random action (:class:`~physdreamer.agent.policy.FilterPolicy`; 0: none), and
+    ``explore_correlation`` the correlation between its decisions' sampling noise (0: white).
     ``action_repeat``: env steps each decision is held; the world model, imagination and the
     λ-return run at that step (the replay stores one step per decision:
     ``physdreamer.runs.collection.agent_steps``).
@@ -108,6 +109,7 @@ class _Agent(nn.Module):
         explore_anneal_updates: int = 0,
         explore_segments: float = 0.0,
         explore_segment_steps: int = 25,
+        explore_correlation: float = 0.0,
         embed_proprio: bool = False,
         action_repeat: int = 1,
     ) -> None:
@@ -121,6 +123,8 @@ class _Agent(nn.Module):
                 f"multiple of action_repeat={action_repeat}, got {explore_segments}, "
                 f"{explore_segment_steps}"
             )
+        if not 0.0 <= explore_correlation < 1.0:
+            raise ValueError(f"explore_correlation must be in [0, 1), got {explore_correlation}")
         _check_sizes(
             env_stoch=env_stoch, env_deter=env_deter, env_hidden=env_hidden, cnn_depth=cnn_depth,
             reward_units=reward_units, value_units=value_units, actor_units=actor_units,
@@ -174,6 +178,7 @@ class _Agent(nn.Module):
         self.action_repeat = action_repeat
         self.explore_segments = explore_segments
         self.explore_segment_decisions = explore_segment_steps // action_repeat
+        self.explore_correlation = explore_correlation
 
     @property
     def dynamics(self) -> DynamicsModel | None:
@@ -212,9 +217,9 @@ class _Agent(nn.Module):
         )
 
     def policy(self, explore: bool) -> TensorDictModuleBase:
-        """Acting policy: filters the posteriors online; samples (+ Gaussian ``explore_noise``,
-        clipped, and ``explore_segments``' held random actions) when ``explore``, else takes the
-        actor's mode."""
+        """Acting policy: filters the posteriors online; samples (with ``explore_correlation``'s
+        correlated noise, + Gaussian ``explore_noise``, clipped, and ``explore_segments``' held
+        random actions) when ``explore``, else takes the actor's mode."""
         return FilterPolicy(
             self.world_model,
             self.actor,
@@ -223,12 +228,14 @@ class _Agent(nn.Module):
             action_repeat=self.action_repeat,
             segment_prob=self.explore_segments,
             segment=self.explore_segment_decisions,
+            correlation=self.explore_correlation,
         )
 
     def primer(self) -> Transform:
         """Env transform (a ``TensorDictPrimer``) that creates and zeroes the policy's recurrent
         keys at reset; append it to a ``TransformedEnv`` that also has an ``InitTracker``."""
-        return make_primer(self.world_model, self.action_repeat, self.explore_segments > 0)
+        return make_primer(self.world_model, self.action_repeat, self.explore_segments > 0,
+                           self.explore_correlation > 0)
 
     @torch.no_grad()
     def predict_proprio(

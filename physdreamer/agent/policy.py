@@ -22,6 +22,13 @@ probability, a segment of ``segment`` decisions holding one uniform random actio
 actor's; the recurrent TensorDict then also carries ``("explore", "action")`` and
 ``("explore", "left")`` (the segment's action and its decisions left, 0 at reset). The filter
 reads the action taken, random or not.
+
+With ``correlation`` ρ > 0 the exploring policy's sampling noise is temporally correlated: at
+each decision the standard-normal noise of the actor's reparameterised sample is
+``ρ n + sqrt(1 - ρ²) ε`` (an AR(1) process, a fresh draw at reset), so each action keeps the
+policy's own distribution while its deviations from the mean persist for about ``1 / (1 - ρ)``
+decisions (temporally correlated action noise, Eberhard et al. 2023); the recurrent TensorDict
+then carries ``("explore", "noise")``.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ RECURRENT = "recurrent"
 PHASE = ("phase",)  # env steps since the last decision (action_repeat > 1)
 SEGMENT_ACTION = ("explore", "action")  # the random segment's held action (segment_prob > 0)
 SEGMENT_LEFT = ("explore", "left")  # its decisions left, 0 outside a segment
+NOISE = ("explore", "noise")  # the correlated sampling noise (correlation > 0)
 
 
 def _recurrent_leaves(world_model: WorldModel) -> dict[tuple[str, ...], int]:
@@ -47,27 +55,31 @@ def _recurrent_leaves(world_model: WorldModel) -> dict[tuple[str, ...], int]:
     return {key: initial.get(key).shape[-1] for key in keys}
 
 
-def _control_leaves(world_model: WorldModel, action_repeat: int, segments: bool
-                    ) -> dict[tuple[str, ...], int]:
+def _control_leaves(world_model: WorldModel, action_repeat: int, segments: bool,
+                    correlated: bool) -> dict[tuple[str, ...], int]:
     """The policy's own recurrent leaves (not the filter's): ``("phase",)`` when actions are
-    held, the random segment's with ``segments``."""
+    held, the random segment's with ``segments``, the sampling noise's when ``correlated``."""
     leaves = {PHASE: 1} if action_repeat > 1 else {}
     if segments:
         leaves |= {SEGMENT_ACTION: world_model.action_dim, SEGMENT_LEFT: 1}
+    if correlated:
+        leaves |= {NOISE: world_model.action_dim}
     return leaves
 
 
-def _leaves(world_model: WorldModel, action_repeat: int, segments: bool = False
-            ) -> dict[tuple[str, ...], int]:
+def _leaves(world_model: WorldModel, action_repeat: int, segments: bool = False,
+            correlated: bool = False) -> dict[tuple[str, ...], int]:
     """The recurrent leaves and their sizes: the filter's and the policy's own."""
-    return _recurrent_leaves(world_model) | _control_leaves(world_model, action_repeat, segments)
+    return _recurrent_leaves(world_model) | _control_leaves(
+        world_model, action_repeat, segments, correlated
+    )
 
 
 class FilterPolicy(TensorDictModuleBase):
     """``td -> td`` with ``action`` in ``[-1, 1]^A`` (see module doc). ``explore``: sample the
-    actor and add ``N(0, noise^2)``, clipped, and mix in ``segment_prob``'s random segments of
-    ``segment`` decisions; else the actor's mode. ``action_repeat``: env steps each decision is
-    held. Runs without gradient."""
+    actor (with noise of ``correlation`` between decisions) and add ``N(0, noise^2)``, clipped,
+    and mix in ``segment_prob``'s random segments of ``segment`` decisions; else the actor's
+    mode. ``action_repeat``: env steps each decision is held. Runs without gradient."""
 
     def __init__(
         self,
@@ -79,13 +91,17 @@ class FilterPolicy(TensorDictModuleBase):
         action_repeat: int = 1,
         segment_prob: float = 0.0,
         segment: int = 1,
+        correlation: float = 0.0,
     ) -> None:
         super().__init__()
+        if not 0.0 <= correlation < 1.0:
+            raise ValueError(f"correlation must be in [0, 1), got {correlation}")
         self.world_model, self.actor, self.explore, self.noise = world_model, actor, explore, noise
         self.action_repeat, self.segment_prob, self.segment = action_repeat, segment_prob, segment
-        self._control = tuple(_control_leaves(world_model, action_repeat, segment_prob > 0))
-        leaves = [(RECURRENT, *key) for key in _leaves(world_model, action_repeat,
-                                                       segment_prob > 0)]
+        self.correlation = correlation
+        flags = (segment_prob > 0, correlation > 0)
+        self._control = tuple(_control_leaves(world_model, action_repeat, *flags))
+        leaves = [(RECURRENT, *key) for key in _leaves(world_model, action_repeat, *flags)]
         self.in_keys = ["laser", "proprio", "is_init", *leaves]
         self.out_keys = ["action", *(("next", *key) for key in leaves)]
 
@@ -98,7 +114,10 @@ class FilterPolicy(TensorDictModuleBase):
         decide = (torch.ones_like(is_init) if self.action_repeat == 1
                   else (control.get(PHASE) == 0) | is_init)
         if self.action_repeat == 1 or decide.any():  # else hold the last decision; the filter waits
-            latent = self._decide(held, tensordict)
+            noise = None
+            if self.explore and self.correlation > 0:
+                noise = self._correlated_noise(control, is_init, decide)
+            latent = self._decide(held, tensordict, noise)
             if self.explore and self.segment_prob > 0:
                 self._random_segments(latent, control, is_init, decide)
             if self.action_repeat > 1:
@@ -113,15 +132,31 @@ class FilterPolicy(TensorDictModuleBase):
         tensordict.set(("next", RECURRENT), latent)
         return tensordict
 
-    def _decide(self, recurrent: TensorDictBase, tensordict: TensorDictBase) -> TensorDictBase:
-        """The filtered latent of this step, with the new ``action`` and this ``proprio``."""
+    def _correlated_noise(
+        self, control: TensorDictBase, is_init: torch.Tensor, decide: torch.Tensor
+    ) -> torch.Tensor:
+        """This decision's standard-normal sampling noise ``[*B, A]`` (AR(1) in the decisions,
+        fresh at reset); ``control``'s noise advances where the envs ``decide`` (in place)."""
+        previous = control.get(NOISE)
+        fresh = torch.randn_like(previous)
+        rho = self.correlation
+        noise = torch.where(is_init, fresh, rho * previous + (1.0 - rho * rho) ** 0.5 * fresh)
+        control.set(NOISE, torch.where(decide, noise, previous))
+        return noise
+
+    def _decide(
+        self, recurrent: TensorDictBase, tensordict: TensorDictBase,
+        noise: torch.Tensor | None = None,
+    ) -> TensorDictBase:
+        """The filtered latent of this step, with the new ``action`` (exploring: the actor's
+        sample from ``noise``, standard normal, if given) and this ``proprio``."""
         proprio = tensordict.get("proprio")
         latent = self.world_model.filter_step(
             recurrent, tensordict.get("laser"), proprio, tensordict.get("is_init")
         )
         feature = self.world_model.feature(latent)
         if self.explore:
-            action = self.actor.sample(feature)
+            action = self.actor.sample(feature, noise)
             if self.noise > 0:
                 action = (action + self.noise * torch.randn_like(action)).clamp(-1.0, 1.0)
         else:
@@ -148,15 +183,11 @@ class FilterPolicy(TensorDictModuleBase):
         control.set(SEGMENT_LEFT, left - running.float())
 
 
-def make_primer(world_model: WorldModel, action_repeat: int = 1, segments: bool = False
-                ) -> Transform:
+def make_primer(world_model: WorldModel, action_repeat: int = 1, segments: bool = False,
+                correlated: bool = False) -> Transform:
     """``TensorDictPrimer`` of the recurrent keys (zeros at reset) for a TorchRL env, with the
-    random segments' keys if ``segments``; the env also needs an ``InitTracker`` (before or
-    after it) for ``is_init``."""
-    specs = Composite(
-        {
-            (RECURRENT, *key): Unbounded(shape=(size,))
-            for key, size in _leaves(world_model, action_repeat, segments).items()
-        }
-    )
+    random segments' keys if ``segments`` and the correlated noise's if ``correlated``; the env
+    also needs an ``InitTracker`` (before or after it) for ``is_init``."""
+    leaves = _leaves(world_model, action_repeat, segments, correlated)
+    specs = Composite({(RECURRENT, *key): Unbounded(shape=(size,)) for key, size in leaves.items()})
     return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)

@@ -103,6 +103,8 @@ _BOUNDS = (
     ("train.updates_per_episode", 0, True),
     ("train.model_warmup_updates", 0, True),
     ("train.mirror_share", 0, True),
+    ("agent.model.explore_segments", 0, True),
+    ("agent.model.explore_correlation", 0, True),
     ("train.eval_every_episodes", 1, True),
     ("train.checkpoint_every_updates", 1, True),
     ("eval.episodes", 1, True),
@@ -115,7 +117,10 @@ _BOUNDS = (
 
 
 #: shares, at most 1 (their lower bound, 0, is in ``_BOUNDS``)
-_SHARES = ("train.mirror_share",)
+_SHARES = ("train.mirror_share", "agent.model.explore_segments")
+
+#: correlations, below 1 (their lower bound, 0, is in ``_BOUNDS``)
+_CORRELATIONS = ("agent.model.explore_correlation",)
 
 
 def _check_numbers(cfg: DictConfig) -> None:
@@ -125,13 +130,16 @@ def _check_numbers(cfg: DictConfig) -> None:
             raise ValueError(f"{key} must be finite, got {value}")
     for key, bound, inclusive in _BOUNDS:
         value = OmegaConf.select(cfg, key)
-        if value is None and key == "threads":
-            continue  # the job's CPU allocation
+        if value is None and key in ("threads", *_CORRELATIONS, *_SHARES):
+            continue  # threads: the job's CPU allocation; the others: an agent without them
         if not (value >= bound if inclusive else value > bound):
             raise ValueError(f"{key} must be {'>=' if inclusive else '>'} {bound}, got {value}")
     for key in _SHARES:
-        if OmegaConf.select(cfg, key) > 1:
+        if OmegaConf.select(cfg, key, default=0.0) > 1:
             raise ValueError(f"{key} must be <= 1, got {OmegaConf.select(cfg, key)}")
+    for key in _CORRELATIONS:
+        if OmegaConf.select(cfg, key, default=0.0) >= 1:
+            raise ValueError(f"{key} must be < 1, got {OmegaConf.select(cfg, key)}")
 
 
 def validate(cfg: DictConfig) -> None:
