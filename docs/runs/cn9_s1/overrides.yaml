@@ -1,0 +1,4 @@
+- seed=1
+- threads=1
+- progress=false
+- agent.model.explore_correlation=0.9
