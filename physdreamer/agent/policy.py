@@ -94,8 +94,6 @@ class FilterPolicy(TensorDictModuleBase):
         correlation: float = 0.0,
     ) -> None:
         super().__init__()
-        if not 0.0 <= correlation < 1.0:
-            raise ValueError(f"correlation must be in [0, 1), got {correlation}")
         self.world_model, self.actor, self.explore, self.noise = world_model, actor, explore, noise
         self.action_repeat, self.segment_prob, self.segment = action_repeat, segment_prob, segment
         self.correlation = correlation

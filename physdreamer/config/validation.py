@@ -116,30 +116,31 @@ _BOUNDS = (
 )
 
 
-#: shares, at most 1 (their lower bound, 0, is in ``_BOUNDS``)
-_SHARES = ("train.mirror_share", "agent.model.explore_segments")
-
-#: correlations, below 1 (their lower bound, 0, is in ``_BOUNDS``)
-_CORRELATIONS = ("agent.model.explore_correlation",)
+#: (dotted key, upper bound, whether the bound itself is allowed); the lower bounds are in
+#: ``_BOUNDS``
+_UPPER_BOUNDS = (
+    ("train.mirror_share", 1, True),
+    ("agent.model.explore_segments", 1, True),
+    ("agent.model.explore_correlation", 1, False),
+)
 
 
 def _check_numbers(cfg: DictConfig) -> None:
-    """Every float finite, and the counts, rates and limits of ``_BOUNDS`` in range."""
+    """Every float finite, and the counts, rates, shares and limits of ``_BOUNDS`` and
+    ``_UPPER_BOUNDS`` in range."""
     for key, value in _floats(cfg):
         if not math.isfinite(value):
             raise ValueError(f"{key} must be finite, got {value}")
     for key, bound, inclusive in _BOUNDS:
         value = OmegaConf.select(cfg, key)
-        if value is None and key in ("threads", *_CORRELATIONS, *_SHARES):
-            continue  # threads: the job's CPU allocation; the others: an agent without them
+        if value is None and key == "threads":
+            continue  # the job's CPU allocation
         if not (value >= bound if inclusive else value > bound):
             raise ValueError(f"{key} must be {'>=' if inclusive else '>'} {bound}, got {value}")
-    for key in _SHARES:
-        if OmegaConf.select(cfg, key, default=0.0) > 1:
-            raise ValueError(f"{key} must be <= 1, got {OmegaConf.select(cfg, key)}")
-    for key in _CORRELATIONS:
-        if OmegaConf.select(cfg, key, default=0.0) >= 1:
-            raise ValueError(f"{key} must be < 1, got {OmegaConf.select(cfg, key)}")
+    for key, bound, inclusive in _UPPER_BOUNDS:
+        value = OmegaConf.select(cfg, key)
+        if not (value <= bound if inclusive else value < bound):
+            raise ValueError(f"{key} must be {'<=' if inclusive else '<'} {bound}, got {value}")
 
 
 def validate(cfg: DictConfig) -> None:
