@@ -66,3 +66,16 @@ def test_the_evaluation_summary_tells_spinning_in_place_from_standing():
     summary = summarize(arrays, warmup=5)
     assert summary["forward_speed_mean"] == 0.0
     assert summary["yaw_rate_abs_mean"] == pytest.approx(0.6)  # |r| 1.2 and 0
+
+
+def test_the_evaluation_summary_names_the_worst_episode():
+    steps = 20
+    arrays = {k: np.full((3, steps), 2.5) for k in ("reward", "reward_distance", "reward_velocity")}
+    arrays["reward_distance"][0, 5:] = -1.0  # one spawn fails after the warm-up
+    arrays["reward_distance"][1, :5] = -20.0  # another only during the warm-up
+    arrays |= {"distance_error": np.zeros((3, steps)), "collision": np.zeros((3, steps))}
+    arrays["proprio"] = np.zeros((3, steps, 3))
+    summary = summarize(arrays, warmup=5)
+    assert summary["reward_distance_worst"] == pytest.approx(-1.0)
+    assert summary["reward_distance_mean"] == pytest.approx((2 * 2.5 - 1.0) / 3)
+    assert summary["reward_velocity_worst"] == pytest.approx(2.5)

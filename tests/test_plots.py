@@ -135,7 +135,8 @@ def test_learning_curves_are_grouped_labelled_and_draw_the_free_bits_floor(
         for name in ("loss_model_kl", "kl_env", "loss_model_reco", "loss_actor", "loss_value",
                      "grad_norm_model", "grad_norm_actor"):
             rows.append(f"{1000 * i},{100 * i},train/{name},{1.0 + i}")
-        for name in ("eval/reward_distance_mean", "eval/reward_velocity_mean", "time/wall_s"):
+        for name in ("eval/reward_distance_mean", "eval/reward_velocity_mean", "time/wall_s",
+                     "eval/reward_distance_worst"):
             rows.append(f"{1000 * i},{100 * i},{name},{0.5 * i}")
     (run / "metrics.csv").write_text("\n".join(rows) + "\n")
     curves.learning_curves(run / "metrics.csv", tmp_path / "lc.png")
@@ -149,6 +150,9 @@ def test_learning_curves_are_grouped_labelled_and_draw_the_free_bits_floor(
     assert not [a.get_title() for a in shown if any(r in a.get_title() for r in raw)]
     ylabels = {a.get_title(): a.get_ylabel() for a in shown}
     assert ylabels["evaluation r_distance"] == "r_distance (mean per step)"
+    (distance,) = [a for a in shown if a.get_title() == "evaluation r_distance"]
+    assert [t.get_text() for t in distance.get_legend().get_texts()] == [
+        "evaluation (mean, q10-q90)", "its worst episode (mean)"]
     assert ylabels["wall time"] == "wall time (min)"
     (kl,) = [a for a in shown if a.get_title() == "KL (environment RSSM)"]
     assert "free-bits floor" in [t.get_text() for t in kl.get_legend().get_texts()]

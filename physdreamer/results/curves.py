@@ -91,6 +91,8 @@ def _panel_title(family: str, names: list[str]) -> str:
 def _curve_label(name: str, family: str) -> str:
     key = name.split("/", 1)[-1]
     if family.startswith("eval "):
+        if name.endswith("_worst"):
+            return "its worst episode (mean)"
         return "evaluation (mean, q10-q90)" if name.startswith("eval/") else "collected steps"
     if family in FREE_NATS:
         return "raw KL" if key in KL_LOSS else "KL loss"
@@ -118,11 +120,12 @@ def learning_curves(
 ) -> Path:
     """The learning curves of a run, one panel per metric family (:func:`metric_family`) in
     rows under the headings of :data:`PANEL_GROUPS`: train metrics against updates, the
-    evaluation's mean reward components (q10-q90 shaded) with the collected steps' and the time
-    metrics against env steps; each panel a y label with its unit (:mod:`style`), the KL panels
-    their free-bits floor (dashed, from the run's config when the folder holds it). A file with
-    no train or no eval rows yet gives the panels it has (one saying "no metrics yet" when
-    none). ``columns``: panels a row (default: the largest group's, at most 6)."""
+    evaluation's mean reward components (q10-q90 shaded) and their worst episode's, with the
+    collected steps' and the time metrics against env steps; each panel a y label with its
+    unit (:mod:`style`), the KL panels their free-bits floor (dashed, from the run's config
+    when the folder holds it). A file with no train or no eval rows yet gives the panels it has
+    (one saying "no metrics yet" when none). ``columns``: panels a row (default: the largest
+    group's, at most 6)."""
     series: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for row in read_metrics(metrics_csv):
         x = row["updates"] if row["name"].startswith("train/") else row["step"]
@@ -133,7 +136,8 @@ def learning_curves(
     for name in sorted(train, key=lambda k: (not k.startswith("train/loss"), k)):  # losses first
         panels[metric_family(name)].append(name)
     for component in EVAL_CURVES:
-        for name in (f"eval/{component}_mean", f"collect/{component}"):  # + the training steps'
+        # + its worst episode's, and the training steps'
+        for name in (f"eval/{component}_mean", f"eval/{component}_worst", f"collect/{component}"):
             if series.get(name):
                 panels[f"eval {component}"].append(name)
     for name in ("collect/cruising_share", "replay/cruising_share", "time/wall_s"):

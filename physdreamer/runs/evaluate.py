@@ -44,17 +44,20 @@ def episode_arrays(rollout: TensorDict, target_distance: float = 10.0) -> dict[s
 
 
 def summarize(arrays: dict[str, np.ndarray], warmup: int) -> dict[str, float]:
-    """Mean, std, q10, q90 of each reward component over steps after ``warmup``; mean |distance
-    error|, mean forward speed, mean |yaw rate| (high with a low speed: spinning in place),
-    collision steps."""
+    """Mean, std, q10, q90 of each reward component over steps after ``warmup`` (``arrays``:
+    ``[episodes, steps]``) and its worst episode's mean (one spawn that fails, e.g. at the
+    hairpin, shows there where the mean blurs it); mean |distance error|, mean forward speed,
+    mean |yaw rate| (high with a low speed: spinning in place), collision steps."""
     out = {}
     for k in COMPONENTS:
-        v = arrays[k][:, warmup:].ravel()
+        episodes = arrays[k][:, warmup:]
+        v = episodes.ravel()
         out |= {
             f"{k}_mean": v.mean(),
             f"{k}_std": v.std(),
             f"{k}_q10": np.quantile(v, 0.1),
             f"{k}_q90": np.quantile(v, 0.9),
+            f"{k}_worst": episodes.mean(1).min(),
         }
     out["distance_error_mean"] = arrays["distance_error"][:, warmup:].mean()
     out["forward_speed_mean"] = arrays["proprio"][:, warmup:, 0].mean()
