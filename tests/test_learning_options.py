@@ -289,6 +289,23 @@ def test_both_laser_inputs_add_a_range_channel_to_the_paper_encoder():
         LaserEncoder(64, 4, inputs="range")
 
 
+def test_the_nearest_return_ends_the_embedding_and_reaches_the_filter():
+    angles = torch.linspace(-2.0, 2.0, 64)
+    encoder, plain = LaserEncoder(64, 4, angles=angles), LaserEncoder(64, 4)
+    assert encoder.out_dim == plain.out_dim + 3
+    laser = torch.full((2, 64), 20.0)
+    laser[0, 5], laser[1, 40] = 7.0, 3.0  # one narrow return each, as at a peninsula's tip
+    expected = torch.tensor([[0.35, angles[5].cos(), angles[5].sin()],
+                             [0.15, angles[40].cos(), angles[40].sin()]])
+    torch.testing.assert_close(encoder(laser)[:, -3:], expected)
+    with pytest.raises(ValueError, match="angles"):
+        LaserEncoder(64, 4, angles=angles[:10])
+    agent = make_agent("physdreamer", "analytic", laser_nearest=True)
+    encoder = agent.world_model.encoder
+    assert encoder.nearest
+    assert agent.world_model.env_rssm.embed_to_hidden.in_features == encoder.out_dim
+
+
 @pytest.mark.parametrize("velocity", ["learned", "analytic"])
 def test_actor_learns_a_higher_imagined_return_and_reward_error_falls(velocity, sim_batch):
     """A sign error or a broken gradient path (reward -> imagination -> actor) fails this."""

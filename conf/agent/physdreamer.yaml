@@ -31,6 +31,7 @@ model:
   kl_free_mode: per_step        # batch_mean (v1) | per_step (free bits)
   kl_balance: 0.8               # null (plain KL) | weight of the prior's term (DreamerV2: 0.8)
   laser_input: both             # inverse (1/r - 0.5, the paper) | both (+ r / r_max channel)
+  laser_nearest: false          # the nearest return's range and direction end the laser embedding
   laser_target: range           # inverse (1/r - 0.5, v1) | range (r / r_max)
   laser_std: 0.1
   distance_reward: head         # learned | head (a head learns the distance, r_distance computed)

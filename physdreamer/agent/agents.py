@@ -15,6 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.envs import Transform
 
+from envs.lidar import beam_angles
 from envs.shore_following import LASER_MAX_RANGE
 from physdreamer.agent.dynamics.base import DynamicsModel
 from physdreamer.agent.dynamics.prediction import predict_open_loop
@@ -82,6 +83,7 @@ class _Agent(nn.Module):
         kl_free_mode: str = "batch_mean",
         kl_balance: float | None = None,
         laser_input: str = "inverse",
+        laser_nearest: bool = False,
         laser_target: str = "inverse",
         laser_std: float = 1.0,
         reward_input: str = "env",
@@ -143,7 +145,7 @@ class _Agent(nn.Module):
                 reward_units=reward_units,
             ),
             reward_head=reward_head, distance_head=distance_head, laser_input=laser_input,
-            embed_proprio=embed_proprio,
+            laser_nearest=laser_nearest, embed_proprio=embed_proprio,
             options=dict(
                 reward_input=reward_input, x_hat_timing=x_hat_timing, laser_target=laser_target,
                 laser_std=laser_std, velocity_reward=velocity_reward, target_speed=target_speed,
@@ -345,17 +347,21 @@ def _world_model(
     reward_head: str,
     distance_head: str | None,
     laser_input: str,
+    laser_nearest: bool,
     embed_proprio: bool,
     options: dict,
 ) -> WorldModel:
     """The world model of an agent: the laser encoder, the environment RSSM (driven by ``x``
     with a dynamics slot, else by the action; ``embed_proprio``: ``x`` joins the embedding),
     the decoder, the reward head and, with ``distance_reward="head"``, the distance head (as
-    ``reward_head`` when ``distance_head`` is None). ``sizes``: the ``env_*``, ``cnn_depth``,
+    ``reward_head`` when ``distance_head`` is None); ``laser_nearest``: the embedding ends with
+    the nearest return (:class:`LaserEncoder`). ``sizes``: the ``env_*``, ``cnn_depth``,
     ``embed_dim`` and ``reward_*`` keywords of :class:`_Agent`; ``options``: the
     :class:`WorldModel` keywords. Modules are created in this order (it fixes their init)."""
     depth = sizes["cnn_depth"]
-    encoder = LaserEncoder(n_beams, depth, inputs=laser_input, max_range=LASER_MAX_RANGE)
+    angles = torch.from_numpy(beam_angles(n_beams)) if laser_nearest else None
+    encoder = LaserEncoder(n_beams, depth, inputs=laser_input, max_range=LASER_MAX_RANGE,
+                           angles=angles)
     if sizes["embed_dim"] is not None and sizes["embed_dim"] != encoder.out_dim:
         raise ValueError(
             f"embed_dim={sizes['embed_dim']} but the encoder gives {encoder.out_dim} for "

@@ -53,7 +53,10 @@ class LaserEncoder(nn.Module):
     activation); 256 beams -> 256 x 4 = 1024 features at ``depth=32``. A scan too short for 5
     layers (e.g. 64 beams in a smoke test) keeps the first layers that fit. ``inputs``: the
     input channels, "inverse" (``1/r - 0.5``, the paper's, sharp near and nearly flat at 10 m)
-    or "both" (that and ``r / max_range``, linear in the distance).
+    or "both" (that and ``r / max_range``, linear in the distance). ``angles [L]`` (rad, the
+    beams' body-frame angles) given: the embedding ends with the nearest return's range
+    ``r_min / max_range`` and direction ``(cos, sin)``, 3 features exact for a narrow nearest
+    return (a peninsula's tip) that the strided convolutions blur.
     """
 
     def __init__(
@@ -65,6 +68,7 @@ class LaserEncoder(nn.Module):
         min_range: float = 0.1,
         inputs: str = "inverse",
         max_range: float = 20.0,
+        angles: torch.Tensor | None = None,
     ) -> None:
         super().__init__()
         if inputs not in LASER_INPUTS:
@@ -79,13 +83,24 @@ class LaserEncoder(nn.Module):
         self.net = nn.Sequential(*layers)
         self.out_channels = channels[-1]
         self.out_dim = channels[-1] * self.lengths[-1]
+        self.nearest = angles is not None
+        if self.nearest:
+            if angles.shape != (n_beams,):
+                raise ValueError(f"angles must have shape ({n_beams},), got {tuple(angles.shape)}")
+            directions = torch.stack([angles.cos(), angles.sin()], -1).float()
+            self.register_buffer("directions", directions, persistent=False)
+            self.out_dim += 3
 
     def forward(self, laser: torch.Tensor) -> torch.Tensor:
         batch = laser.shape[:-1]
         x = inverse_range(laser, self.min_range).reshape(-1, 1, self.n_beams)
         if self.net[0].in_channels == 2:
             x = torch.cat([x, laser.reshape(-1, 1, self.n_beams) / self.max_range], 1)
-        return self.net(x).reshape(*batch, -1)
+        embed = self.net(x).reshape(*batch, -1)
+        if not self.nearest:
+            return embed
+        nearest, index = laser.min(-1, keepdim=True)
+        return torch.cat([embed, nearest / self.max_range, self.directions[index.squeeze(-1)]], -1)
 
 
 class LaserDecoder(nn.Module):
