@@ -1,0 +1,4 @@
+- threads=1
+- progress=false
+- seed=1
+- train.prefill_episodes=40
