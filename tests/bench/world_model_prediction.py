@@ -10,8 +10,11 @@ and against the filter's own (posterior) error; with a distance
 head, the same three for the distance itself (m), and the prior's and posterior's distance error
 near the line (true distance within 2 m of the target: where a competent policy must hold it).
 
+``--hairpin``: each variant also on the scripted controller's path from the evaluation lake's
+hairpin (the first evaluation spawn of run seed 1), a shore no training lake is as sharp as.
+
     python tests/bench/world_model_prediction.py --replay outputs/<run>/replay --updates 600 \\
-        --variant preset= --variant laser_std_1=laser_std=1.0
+        --variant preset= --variant laser_std_1=laser_std=1.0 [--hairpin]
 """
 
 from __future__ import annotations
@@ -39,7 +42,26 @@ from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward  # no
 from physdreamer.config import run_folder_config  # noqa: E402
 from physdreamer.runs.build import build_agent  # noqa: E402
 from physdreamer.runs.checkpoint import load_checkpoint  # noqa: E402
+from physdreamer.runs.collection import RECURRENT_KEYS, agent_steps  # noqa: E402
+from physdreamer.runs.environment import scripted_policy  # noqa: E402
+from physdreamer.runs.evaluate import evaluation_env  # noqa: E402
 from physdreamer.runs.replay import reopen_replay, sample_slices  # noqa: E402
+from physdreamer.runs.train import EVAL_SEED  # noqa: E402
+
+HAIRPIN_SEED = 1  # the run seed whose first evaluation episode starts at the hairpin
+
+
+def hairpin_slices(cfg, agent, slices: int = 2, length: int = 50):
+    """``[slices, length]`` agent steps of the scripted controller from run seed 1's first
+    evaluation spawn, at the evaluation lake's hairpin (its first 500-step episode)."""
+    repeat = agent.action_repeat
+    env = evaluation_env(cfg, agent, HAIRPIN_SEED + EVAL_SEED)
+    with torch.no_grad():
+        rollout = env.rollout(slices * length * repeat, scripted_policy(cfg.robot, hold=repeat),
+                              break_when_any_done=False)
+    env.close()
+    steps = agent_steps(rollout.exclude(*RECURRENT_KEYS).unsqueeze(0), repeat)
+    return steps.reshape(slices, length)
 
 
 def r_distance(model, feature: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -118,6 +140,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--model-lr", type=float, default=6e-4)
     parser.add_argument("--run", type=Path, help="also measure a run folder's checkpoint")
+    parser.add_argument("--hairpin", action="store_true",
+                        help="also measure along the scripted controller's path at the hairpin")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scratch = Path(tempfile.mkdtemp()) / "replay"
@@ -151,6 +175,10 @@ def main() -> None:
                 errors = [open_loop_reward_errors(agent, b, args.observed, args.horizon)
                           for b in held_out]
                 report(name, update, seconds, errors)
+                if args.hairpin:
+                    path = hairpin_slices(cfg, agent)
+                    errors = [open_loop_reward_errors(agent, path, args.observed, args.horizon)]
+                    report(f"{name} (hairpin path)", update, seconds, errors)
 
 
 def report(name: str, updates: int, seconds: float, errors: list[dict[str, float]]) -> None:
