@@ -1,0 +1,4 @@
+- threads=1
+- progress=false
+- seed=0
+- dynamics=learned

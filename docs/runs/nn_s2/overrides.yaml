@@ -1,0 +1,4 @@
+- seed=2
+- threads=1
+- progress=false
+- agent.model.laser_nearest=true
