@@ -40,6 +40,7 @@ from physdreamer.runs.environment import scripted_policy
 from physdreamer.runs.evaluate import evaluation_env
 from physdreamer.runs.replay import recent_replay, reopen_replay, sample_slices
 from physdreamer.runs.run import Run
+from physdreamer.runs.train import EVAL_SEED
 
 CONSTANT_ACTIONS = {
     "spin left (-1, 1)": (-1.0, 1.0),
@@ -81,15 +82,18 @@ class ModeActor(ConstantActor):
         return self.scale * self.actor.mode(feature)
 
 
-def evaluation_slices(cfg, agent, policy: str, slices: int = 8, length: int = 50):
+def evaluation_slices(
+    cfg, agent, policy: str, slices: int = 8, length: int = 50, seed: int | None = None
+):
     """``[slices, length]`` agent steps on the evaluation lake (spawned on the line, heading
     counter-clockwise) of the scripted controller (states where cruising along the shore is
     the right behaviour; it keeps the spawn's direction, so a run that learned to turn and
     follow the shore clockwise is read on mirrored scans here) or of the actor's deterministic
     policy (what the evaluation runs: the real rewards that its imagination promises). Both
-    decide every ``action_repeat`` env steps, as the replay stores them."""
+    decide every ``action_repeat`` env steps, as the replay stores them. The spawns are those
+    of run seed ``seed`` (default: ``cfg.seed``, the run's own evaluation)."""
     repeat = agent.action_repeat
-    env = evaluation_env(cfg, agent, cfg.seed + 10_000)
+    env = evaluation_env(cfg, agent, (cfg.seed if seed is None else seed) + EVAL_SEED)
     acting = (scripted_policy(cfg.robot, hold=repeat) if policy == "scripted"
               else agent.policy(explore=False))
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():

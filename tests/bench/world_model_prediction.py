@@ -42,26 +42,12 @@ from physdreamer.agent.world_model import TARGET_DISTANCE, distance_reward  # no
 from physdreamer.config import run_folder_config  # noqa: E402
 from physdreamer.runs.build import build_agent  # noqa: E402
 from physdreamer.runs.checkpoint import load_checkpoint  # noqa: E402
-from physdreamer.runs.collection import RECURRENT_KEYS, agent_steps  # noqa: E402
-from physdreamer.runs.environment import scripted_policy  # noqa: E402
-from physdreamer.runs.evaluate import evaluation_env  # noqa: E402
 from physdreamer.runs.replay import reopen_replay, sample_slices  # noqa: E402
-from physdreamer.runs.train import EVAL_SEED  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from imagined_returns import evaluation_slices  # noqa: E402
 
 HAIRPIN_SEED = 1  # the run seed whose first evaluation episode starts at the hairpin
-
-
-def hairpin_slices(cfg, agent, slices: int = 2, length: int = 50):
-    """``[slices, length]`` agent steps of the scripted controller from run seed 1's first
-    evaluation spawn, at the evaluation lake's hairpin (its first 500-step episode)."""
-    repeat = agent.action_repeat
-    env = evaluation_env(cfg, agent, HAIRPIN_SEED + EVAL_SEED)
-    with torch.no_grad():
-        rollout = env.rollout(slices * length * repeat, scripted_policy(cfg.robot, hold=repeat),
-                              break_when_any_done=False)
-    env.close()
-    steps = agent_steps(rollout.exclude(*RECURRENT_KEYS).unsqueeze(0), repeat)
-    return steps.reshape(slices, length)
 
 
 def r_distance(model, feature: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -176,7 +162,8 @@ def main() -> None:
                           for b in held_out]
                 report(name, update, seconds, errors)
                 if args.hairpin:
-                    path = hairpin_slices(cfg, agent)
+                    # the first 500-step episode from seed 1's spawns, at the hairpin
+                    path = evaluation_slices(cfg, agent, "scripted", 2, 50, seed=HAIRPIN_SEED)
                     errors = [open_loop_reward_errors(agent, path, args.observed, args.horizon)]
                     report(f"{name} (hairpin path)", update, seconds, errors)
 
