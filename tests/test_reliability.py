@@ -374,6 +374,28 @@ def test_a_resumed_run_is_the_uninterrupted_run(tmp_path: Path):
     assert metric_rows(run) == metric_rows(whole)
 
 
+def test_a_stopped_transfer_resumes_to_the_uninterrupted_transfer(tmp_path: Path):
+    """An offline transfer stopped by SIGTERM mid-updates continues from its checkpoint with
+    ``resume=``: the same metrics, to the last digit, as one that was never stopped."""
+    source = tmp_path / "source"
+    ok(launch(*FAST, "train.plots=false", f"hydra.run.dir={source}"))
+    args = (*FAST, "mode=transfer", "transfer=heron_to_husky", "robot=husky",
+            "dynamics=analytic", "transfer.updates=60", "train.checkpoint_every_updates=2",
+            f"transfer.source_run={source}")
+    whole = tmp_path / "whole"
+    ok(launch(*args, f"hydra.run.dir={whole}"))
+    run = tmp_path / "stopped"
+    proc = start_run(run, args)
+    wait_for_checkpoint(run, proc, lambda p: 0 < p["counters"]["updates"] < 60)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and f"resume={run}" in err
+    assert "resumed the transfer" in ok(launch(f"resume={run}")).stdout
+    assert read_checkpoint(run / "checkpoint.pt")["counters"]["updates"] == 60
+    assert (run / "eval" / "transfer.npz").is_file()
+    assert metric_rows(run) == metric_rows(whole)
+
+
 def test_a_resume_with_other_settings_is_refused_and_leaves_the_run_untouched(tmp_path: Path):
     run = tmp_path / "run"
     args = (*FAST, "train.plots=false")

@@ -13,15 +13,14 @@ and, last, each compared agent's episode through the evaluation lake's hairpin (
 ``eval/hairpin.npz`` in its folder).
 
 The offline transfers make as many updates as the online run did (the paper's comparison), so
-``transfer.updates`` is not used here. A training step continues its checkpoint; a killed
-pretraining or transfer step starts again. ``mode=report`` over the folder (or over the
+``transfer.updates`` is not used here. A training or transfer step continues its checkpoint; a
+killed pretraining starts again. ``mode=report`` over the folder (or over the
 multirun of several seeds) draws ``fig5_transfer.png`` and the table; the preset
 ``experiment=fig5_transfer`` runs it at the end.
 """
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -81,14 +80,12 @@ def learner_updates(run_dir: Path) -> int:
 
 def transfer_step(cfg: DictConfig, folder: Path) -> Path:
     """An offline transfer in ``folder``: skipped when its evaluation is there after
-    ``cfg.transfer.updates`` updates, else done from the start."""
+    ``cfg.transfer.updates`` updates, else done (a stopped one continuing its checkpoint)."""
     run = Run(folder)
     if (run.evals / "transfer.npz").is_file() and run.checkpoint.is_file():
         if read_checkpoint(run.checkpoint)["counters"]["updates"] == cfg.transfer.updates:
             _say(f"{folder}: transfer done, skipped")
             return folder
-    if folder.exists():
-        shutil.rmtree(folder)  # a killed transfer: nothing in it is resumable
     save_config(cfg, folder)
     _say(
         f"{folder}: offline transfer, dynamics={cfg.dynamics.name}, {cfg.transfer.updates} updates"

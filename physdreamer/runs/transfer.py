@@ -10,16 +10,18 @@ import numpy as np
 from omegaconf import DictConfig
 from torch import nn
 
-from physdreamer.config import run_folder_config, target_config
+from physdreamer.agent.learner import Learner
+from physdreamer.config import learning_settings, run_folder_config, target_config
 from physdreamer.results.curves import learning_curves
 from physdreamer.results.plots import reward_boxplot, trajectories
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
-from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
+from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import reopen_replay, sample_slices
 from physdreamer.runs.run import Run
 from physdreamer.runs.runtime import GracefulStop, progress, seed_everything
+from physdreamer.runs.train import check_settings
 
 ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
@@ -71,7 +73,11 @@ def load_source(cfg: DictConfig) -> tuple[DictConfig, nn.Module, Run]:
 
 
 def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
-    """Train robot A's behaviour offline in robot B's environment model; evaluate on A."""
+    """Train robot A's behaviour offline in robot B's environment model; evaluate on A.
+
+    A checkpoint every ``train.checkpoint_every_updates`` updates (and at a SIGTERM/SIGINT) lets
+    a stopped transfer continue in its folder (``resume=<folder>``, or the same command): the
+    updates, the metrics and the RNG go on as if it had not stopped."""
     run = Run(run_dir)
     seed_everything(cfg.seed)
     source_cfg, source_agent, source = load_source(cfg)
@@ -84,32 +90,72 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     agent = build_agent(target_cfg).to(resolve_device(cfg.device))
     keep_reward = copy_environment_model(source_agent, agent)
     learner = build_learner(target_cfg, agent, train_env_model=False, train_reward=not keep_reward)
+    meta = checkpoint_meta(target_cfg) | {"transfer": cfg.transfer.name}
+    rows = 0
+    if run.checkpoint.exists():
+        rows = continue_transfer(run, target_cfg, agent, learner, meta, cfg.transfer.updates)
     t = source_cfg.train
     replay = reopen_replay(source.replay, t.replay_capacity, t.seq_len, t.batch_size)
-    logger = MetricsLogger(run.root, cfg)
-    meta = checkpoint_meta(target_cfg) | {"transfer": cfg.transfer.name}
+    logger = MetricsLogger(run.root, cfg, keep_rows=rows)
+    meta |= {"settings": learning_settings(target_cfg)}
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            run.checkpoint,
+            modules={"agent": agent},
+            optimizers={"learner": learner},
+            counters={"updates": learner.num_updates, "metrics_rows": logger.rows},
+            meta=meta,
+        )
+
     log_every = max(1, cfg.transfer.updates // 50)
+    every = cfg.train.checkpoint_every_updates
     bar = progress(cfg.transfer.updates, "transfer (offline)", cfg.progress)
+    bar.update(learner.num_updates)
     with GracefulStop() as stop:
         while learner.num_updates < cfg.transfer.updates and not stop.requested:
             metrics = learner.update(sample_slices(replay))
             bar.update(1)
             if learner.num_updates % log_every == 0:
                 logger.log({f"train/{k}": v for k, v in metrics.items()}, 0, learner.num_updates)
+            if learner.num_updates % every == 0:
+                checkpoint()
     bar.close()
-    save_checkpoint(
-        run.checkpoint,
-        modules={"agent": agent},
-        optimizers={"learner": learner},
-        counters={"updates": learner.num_updates},
-        meta=meta,
+    checkpoint()
+    stop.exit_if_requested(
+        f"{learner.num_updates} of {cfg.transfer.updates} updates (saved); continue with "
+        f"resume={run.root}"
     )
-    stop.exit_if_requested(f"{learner.num_updates} of {cfg.transfer.updates} updates (saved)")
     stats = run_evaluation(target_cfg, agent, run, "transfer", cfg.seed + 10_000)
     logger.log(stats, 0, learner.num_updates)
     logger.close()
     transfer_figures(cfg, run)
     return stats
+
+
+def continue_transfer(
+    run: Run, cfg: DictConfig, agent: nn.Module, learner: Learner, meta: dict, updates: int
+) -> int:
+    """Load ``run``'s checkpoint of a stopped transfer into ``agent`` and ``learner``, checking
+    first that it was trained with ``cfg``'s learning settings and architecture (``meta``) and
+    is not past ``updates``, each refusal naming the setting; returns the metrics rows it had
+    logged."""
+    saved = read_checkpoint(run.checkpoint)
+    check_settings(saved["meta"], cfg, run.checkpoint)
+    done = saved["counters"]["updates"]
+    if done > updates:
+        raise ValueError(
+            f"checkpoint {run.checkpoint} is at {done} updates, more than "
+            f"transfer.updates={updates}: transfer into a new folder"
+        )
+    counters = load_checkpoint(
+        run.checkpoint,
+        modules={"agent": agent},
+        optimizers={"learner": learner},
+        expected_meta=meta,
+    )["counters"]
+    print(f"[physdreamer] resumed the transfer in {run.root} at {done} updates")
+    return counters["metrics_rows"]
 
 
 def transfer_figures(cfg: DictConfig, run: Run) -> None:
