@@ -34,6 +34,7 @@ learner:
   value_lr: 8.0e-4
   actor_lr: 3.0e-4
   precision: fp32   # bf16: autocast where the CPU has AVX-512-BF16 or AMX; auto: bf16 where it has
+  concurrent: false  # true: the world model's backward pass in a second thread (Dreamer v1's order)
 eval:
   episodes: 3
 

@@ -343,3 +343,37 @@ def test_bf16_update_follows_the_fp32_gradients_with_fp32_heads_and_kl(sim_batch
     assert not torch.equal(grads["fp32"], grads["bf16"])  # the matmuls did run in bf16
     assert torch.nn.functional.cosine_similarity(grads["fp32"], grads["bf16"], 0) > 0.999
     assert torch.allclose(losses["fp32"], losses["bf16"], rtol=1e-2)
+
+
+@pytest.mark.parametrize("slot", ["analytic", "learned"])
+def test_the_concurrent_update_is_dreamer_v1s_order_to_the_last_bit(slot, sim_batch, tmp_path):
+    """``concurrent=True`` (the world model's backward pass in a second thread) gives exactly
+    the parameters of the same update done in one thread in Dreamer v1's order: every gradient
+    from the starting parameters, then the world model's, actor's and value's steps, then the
+    learned slot's scheduled ones."""
+    batch, params = sim_batch(batch=3, length=10), {}
+    for concurrent in (True, False):
+        torch.manual_seed(0)
+        agent = make_agent("physdreamer", slot, tmp_path=tmp_path)
+        learner = Learner(agent, concurrent=concurrent, dynamics_train_every=2)
+        for _ in range(4):
+            torch.manual_seed(1)
+            if concurrent:
+                metrics = learner.update(batch)
+                continue
+            terms, latents = learner.world_model_loss(batch)
+            model = torch.autograd.grad(sum(v for k, v in terms.items() if k.startswith("loss_")),
+                                        learner.params["model"], allow_unused=True)
+            actor_losses, trajectory = learner.actor_loss(latents)
+            actor = torch.autograd.grad(actor_losses["loss_actor"], learner.params["actor"],
+                                        retain_graph=True, allow_unused=True)
+            value_losses = learner.value_loss(trajectory)
+            value = torch.autograd.grad(sum(value_losses.values()), learner.params["value"])
+            for name, grads in (("model", model), ("actor", actor), ("value", value)):
+                learner._apply(name, grads)
+            learner.num_updates += 1
+            if learner.dynamics_due():
+                learner.update_dynamics(lambda: batch)
+        params[concurrent] = [p.detach().clone() for p in agent.parameters()]
+    assert metrics["grad_norm_model"] > 0 and metrics["grad_norm_actor"] > 0
+    assert all(torch.equal(a, b) for a, b in zip(params[True], params[False], strict=True))

@@ -11,7 +11,9 @@ machine's fp32 matmul peak, measured in the same run.
     python tests/bench/bench_update.py --presets-only --threads 1 \
         --variant "decode all=agent.model.decode_stride=1"   # what one option costs
 
-Agents take turns (one update each, round robin) so that a machine whose speed drifts
+A learner with ``learner.concurrent=true`` is timed as one ``Learner.update`` (its phases
+overlap), its FLOPs counted on the same update done phase by phase. Agents take turns (one
+update each, round robin) so that a machine whose speed drifts
 affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
 ``dynamics``), ``actor`` (imagination and its backward), ``value``. The learned slot trains on
 its schedule (every 10th update runs 50 dynamics steps): the median is the typical update,
@@ -104,11 +106,17 @@ def make_agent(name: str, horizon: int, folder: Path) -> torch.nn.Module:
 
 
 def our_update_fn(
-    learner: Learner, batch_size: int, seq_len: int
+    learner: Learner, batch_size: int, seq_len: int, whole: bool = False
 ) -> Callable[[], dict[str, float]]:
     """One full update of ``learner`` per call, the phases of ``Learner.update`` timed one by
-    one."""
+    one, or (``whole``) ``Learner.update`` itself timed as one (a concurrent learner's phases
+    overlap)."""
     batch = synthetic_batch(batch_size, seq_len)
+
+    def update_whole() -> dict[str, float]:
+        start = time.perf_counter()
+        learner.update(batch)
+        return {"update": time.perf_counter() - start}
 
     def update() -> dict[str, float]:
         times = {}
@@ -127,7 +135,7 @@ def our_update_fn(
         times["value"] = time.perf_counter() - start
         return times
 
-    return update
+    return update_whole if whole else update
 
 
 def matmul_peak_gflops(threads: int, n: int = 1024, reps: int = 20) -> float:
@@ -187,18 +195,20 @@ def main() -> None:
         presets[label] = overrides.split()
     paper = ["physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer"]
     with tempfile.TemporaryDirectory() as folder:
-        updates = {}
+        updates, counted = {}, {}  # counted: the same update in this thread, for its FLOPs
         if not args.presets_only:
             updates["reference (TorchRL)"] = reference_update_fn(**sizes, horizon=args.horizon)
             for name in paper:
                 learner = Learner(make_agent(name, args.horizon, Path(folder)))
                 updates[name] = our_update_fn(learner, **sizes)
         for label, overrides in presets.items():
-            updates[label] = our_update_fn(preset_learner(overrides), **sizes)
+            learner = preset_learner(overrides)
+            updates[label] = our_update_fn(learner, **sizes, whole=learner.concurrent)
+            counted[label] = our_update_fn(learner, **sizes)
         for update in updates.values():
             for _ in range(args.warmup):
                 update()
-        flops = {name: update_flops(update) for name, update in updates.items()}
+        flops = {name: update_flops(counted.get(name, update)) for name, update in updates.items()}
         peak = matmul_peak_gflops(args.threads)
         timed: dict[str, list[dict[str, float]]] = {name: [] for name in updates}
         for _ in range(args.runs):  # round robin: a machine that slows down slows every agent
