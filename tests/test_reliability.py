@@ -137,6 +137,13 @@ def test_validate_rejects_out_of_range_and_non_finite_values(override: str, key:
         schema.validate(cfg)
 
 
+def test_a_concurrent_learner_on_one_thread_is_refused():
+    cfg = compose_cfg("experiment=smoke", "learner.concurrent=true", "threads=1")
+    with pytest.raises(ValueError, match="^learner.concurrent=true .* needs threads >= 2"):
+        schema.validate(cfg)
+    schema.validate(compose_cfg("experiment=smoke", "learner.concurrent=true", "threads=2"))
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

@@ -161,6 +161,11 @@ def validate(cfg: DictConfig) -> None:
     ]
     if missing:
         raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
+    if cfg.learner.concurrent and cfg.threads is not None and cfg.threads < 2:
+        raise ValueError(
+            f"learner.concurrent=true runs an update in two threads: it needs threads >= 2, "
+            f"got threads={cfg.threads}"
+        )
     if pretrains_dynamics(cfg) and cfg.mode != Mode.train:
         raise ValueError(
             f"dynamics.checkpoint={PRETRAIN} pretrains the frozen slot inside a training run "

@@ -168,6 +168,12 @@ def job_threads(threads: int | None) -> int:
     return max(1, min(DEFAULT_THREADS, len(os.sched_getaffinity(0))))
 
 
+def update_threads(threads: int, concurrent: bool) -> int:
+    """The torch intra-op threads of an update on ``threads`` CPUs: all of them, or half for
+    each of a concurrent learner's two threads (``learner.concurrent``)."""
+    return max(1, threads // 2) if concurrent else threads
+
+
 @contextmanager
 def torch_threads(n: int) -> Iterator[None]:
     """Run a block with ``n`` torch intra-op threads. Acting on one observation is fastest on
