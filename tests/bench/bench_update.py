@@ -12,13 +12,15 @@ machine's fp32 matmul peak, measured in the same run.
         --variant "decode all=agent.model.decode_stride=1"   # what one option costs
 
 A learner with ``learner.concurrent=true`` is timed as one ``Learner.update`` (its phases
-overlap), its FLOPs counted on the same update done phase by phase. Agents take turns (one
+overlap), each of its two threads on half the ``--threads`` as in a run, its FLOPs counted on
+the same update done phase by phase. Agents take turns (one
 update each, round robin) so that a machine whose speed drifts
 affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
 ``dynamics``), ``actor`` (imagination and its backward), ``value``. The learned slot trains on
 its schedule (every 10th update runs 50 dynamics steps): the median is the typical update,
 ``mean`` amortises them. Where the CPU multiplies bf16 in hardware, the default also runs
-with ``learner.precision=bf16`` (autocast) as a row of its own.
+with ``learner.precision=bf16`` (autocast) as a row of its own, and on two or more threads
+with ``learner.concurrent=true``.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, sa
 from physdreamer.agent.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
 from physdreamer.agent.learner import Learner  # noqa: E402
 from physdreamer.agent.precision import bf16_supported  # noqa: E402
+from physdreamer.runs.runtime import torch_threads, update_threads  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
@@ -114,8 +117,10 @@ def our_update_fn(
     batch = synthetic_batch(batch_size, seq_len)
 
     def update_whole() -> dict[str, float]:
+        threads = update_threads(torch.get_num_threads(), learner.concurrent)
         start = time.perf_counter()
-        learner.update(batch)
+        with torch_threads(threads):  # as a run of --threads CPUs runs it
+            learner.update(batch)
         return {"update": time.perf_counter() - start}
 
     def update() -> dict[str, float]:
@@ -190,6 +195,8 @@ def main() -> None:
         presets["the default, bf16 autocast"] = ["learner.precision=bf16"]
     else:
         print("no bf16 row: this CPU has neither AVX-512-BF16 nor AMX")
+    if args.threads >= 2:  # two threads of half the CPUs each (a run refuses it on one)
+        presets["the default, concurrent"] = ["learner.concurrent=true"]
     for variant in args.variant:
         label, _, overrides = variant.partition("=")
         presets[label] = overrides.split()
