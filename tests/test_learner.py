@@ -346,19 +346,20 @@ def test_bf16_update_follows_the_fp32_gradients_with_fp32_heads_and_kl(sim_batch
 
 
 @pytest.mark.parametrize("slot", ["analytic", "learned"])
-def test_the_concurrent_update_is_dreamer_v1s_order_to_the_last_bit(slot, sim_batch, tmp_path):
-    """``concurrent=True`` (the world model's backward pass in a second thread) gives exactly
-    the parameters of the same update done in one thread in Dreamer v1's order: every gradient
-    from the starting parameters, then the world model's, actor's and value's steps, then the
-    learned slot's scheduled ones."""
+def test_the_v1_order_is_dreamer_v1s_to_the_last_bit_with_or_without_its_thread(
+    slot, sim_batch, tmp_path
+):
+    """``order="v1"``, with its backward thread or without, gives exactly the parameters of the
+    update done by hand in Dreamer v1's order: every gradient from the starting parameters,
+    then the world model's, actor's and value's steps, then the learned slot's scheduled ones."""
     batch, params = sim_batch(batch=3, length=10), {}
-    for concurrent in (True, False):
+    for thread in (True, False, None):  # None: by hand
         torch.manual_seed(0)
         agent = make_agent("physdreamer", slot, tmp_path=tmp_path)
-        learner = Learner(agent, concurrent=concurrent, dynamics_train_every=2)
+        learner = Learner(agent, order="v1", backward_thread=bool(thread), dynamics_train_every=2)
         for _ in range(4):
             torch.manual_seed(1)
-            if concurrent:
+            if thread is not None:
                 metrics = learner.update(batch)
                 continue
             terms, latents = learner.world_model_loss(batch)
@@ -374,6 +375,21 @@ def test_the_concurrent_update_is_dreamer_v1s_order_to_the_last_bit(slot, sim_ba
             learner.num_updates += 1
             if learner.dynamics_due():
                 learner.update_dynamics(lambda: batch)
-        params[concurrent] = [p.detach().clone() for p in agent.parameters()]
+        params[thread] = [p.detach().clone() for p in agent.parameters()]
     assert metrics["grad_norm_model"] > 0 and metrics["grad_norm_actor"] > 0
-    assert all(torch.equal(a, b) for a, b in zip(params[True], params[False], strict=True))
+    for thread in (True, False):
+        assert all(torch.equal(a, b) for a, b in zip(params[thread], params[None], strict=True))
+
+
+def test_the_v1_order_differs_from_model_first_and_a_thread_needs_it(sim_batch):
+    batch, actors = sim_batch(batch=3, length=10), {}
+    for order in ("model_first", "v1"):
+        torch.manual_seed(0)
+        agent = make_agent("physdreamer", "analytic")
+        learner = Learner(agent, order=order)
+        for _ in range(2):
+            learner.update(batch)
+        actors[order] = torch.cat([p.detach().flatten() for p in agent.actor.parameters()])
+    assert not torch.equal(actors["model_first"], actors["v1"])
+    with pytest.raises(ValueError, match="backward_thread needs 'v1'"):
+        Learner(make_agent("physdreamer", "analytic"), backward_thread=True)

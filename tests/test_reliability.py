@@ -129,19 +129,13 @@ def test_next_save_removes_a_killed_saves_temp_file(tmp_path: Path):
         ("train.prefill_hold=0", "train.prefill_hold"),
         ("train.disk_reserve_mb=-1", "train.disk_reserve_mb"),
         ("train.prefill_policy=expert", "train.prefill_policy"),
+        ("learner.order=v2", "learner.order"),
     ],
 )
 def test_validate_rejects_out_of_range_and_non_finite_values(override: str, key: str):
     cfg = compose_cfg("experiment=smoke", override)
     with pytest.raises(ValueError, match=f"^{key} must be"):
         schema.validate(cfg)
-
-
-def test_a_concurrent_learner_on_one_thread_is_refused():
-    cfg = compose_cfg("experiment=smoke", "learner.concurrent=true", "threads=1")
-    with pytest.raises(ValueError, match="^learner.concurrent=true .* needs threads >= 2"):
-        schema.validate(cfg)
-    schema.validate(compose_cfg("experiment=smoke", "learner.concurrent=true", "threads=2"))
 
 
 @pytest.mark.parametrize(

@@ -7,10 +7,12 @@ w.r.t. its own parameters only (``torch.autograd.grad``), so no actor gradient l
 world model or the value, and no value gradient in the actor (``ActorLoss`` also holds the world
 model out of its graph).
 
-``concurrent=True`` orders an update as Dreamer v1 does (every gradient from the parameters the
-update started with, then every step) and runs the world model's backward pass in a second
-thread while imagination, the actor's and the value's passes run in the first: the two graphs
-share no tensor that needs a gradient, and the backward pass runs in C++ without the GIL.
+``order``: "model_first" steps the world model before imagination starts from it; "v1" is
+Dreamer v1's order, every gradient from the parameters the update started with, then every
+step. In the v1 order the world model's backward pass can run in a second thread
+(``backward_thread``) while imagination, the actor's and the value's passes run in the first:
+the two graphs share no tensor that needs a gradient, and a backward pass runs in C++ without
+the GIL. The thread changes no number (``tests/test_learner.py``).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from physdreamer.agent.losses import DynamicsLoss, KLOptions
 from physdreamer.agent.precision import autocast, resolve_precision
 
 OPTIMIZERS = ("model", "dynamics", "actor", "value", "explore")
+ORDERS = ("model_first", "v1")
 
 
 def gradients(
@@ -66,12 +69,16 @@ def clipped_step(
     return apply_gradients(optimizer, params, gradients(loss, params, retain_graph), clip)
 
 
-def gradients_in_thread(
-    pool: ThreadPoolExecutor, loss: torch.Tensor, params: list[nn.Parameter]
+def start_gradients(
+    loss: torch.Tensor, params: list[nn.Parameter], pool: ThreadPoolExecutor | None
 ) -> Callable[[], tuple[torch.Tensor | None, ...]]:
-    """Start ``gradients(loss, params)`` in ``pool``; return once its backward pass has begun
-    (after autograd checked that ``params`` require grad, so the caller may now hold them out of
-    a graph of its own). The returned callable waits for the gradients."""
+    """``gradients(loss, params)``, now, or in ``pool``'s thread, returning once its backward
+    pass has begun (after autograd checked that ``params`` require grad, so the caller may now
+    hold them out of a graph of its own). The returned callable gives the gradients, waiting
+    for them."""
+    if pool is None:
+        grads = gradients(loss, params)
+        return lambda: grads
     started = threading.Event()
     hook = loss.grad_fn.register_prehook(lambda grad_outputs: started.set())
     future = pool.submit(gradients, loss, params)
@@ -107,8 +114,7 @@ class Learner:
     optimizer and run without gradient; the reward head trains iff ``train_reward``.
     ``precision``: the losses' forward passes in exact "fp32", in "bf16" autocast, or "auto"
     (bf16 where the hardware has it; ``physdreamer.agent.precision``); ``self.precision`` is
-    the resolved one. ``concurrent``: the world model's backward pass beside the behaviour
-    passes, in Dreamer v1's order (module docstring).
+    the resolved one. ``order`` and ``backward_thread``: the module docstring.
     """
 
     def __init__(
@@ -126,7 +132,8 @@ class Learner:
         train_env_model: bool = True,
         train_reward: bool = True,
         precision: str = "fp32",
-        concurrent: bool = False,
+        order: str = "model_first",
+        backward_thread: bool = False,
     ) -> None:
         dynamics = agent.dynamics
         self.device_type = next(agent.parameters()).device.type
@@ -166,8 +173,13 @@ class Learner:
         self.optimizers = {name: _adam(self.params[name], lrs[name]) for name in OPTIMIZERS}
         self.num_updates = 0
         self.num_dynamics_updates = 0
-        self.concurrent = concurrent
-        self._pool = ThreadPoolExecutor(1, "backward") if concurrent else None
+        if order not in ORDERS or (backward_thread and order != "v1"):
+            raise ValueError(
+                f"order must be one of {', '.join(ORDERS)} (backward_thread needs 'v1'), got "
+                f"{order!r}, backward_thread={backward_thread}"
+            )
+        self.order, self.backward_thread = order, backward_thread
+        self._pool = ThreadPoolExecutor(1, "backward") if backward_thread else None
 
     def _autocast(self):
         return autocast(self.precision, self.device_type)
@@ -188,8 +200,8 @@ class Learner:
         models only, no actor or value step (a model warm-up). Returns float metrics: ``loss_*``
         of each objective (dynamics ones averaged over its steps, present only on updates that
         ran them) and ``grad_norm_*``."""
-        if self.concurrent and behaviour and self.optimizers["model"] is not None:
-            return _to_floats(self._update_concurrently(batch, dynamics_batches or (lambda: batch)))
+        if self.order == "v1" and behaviour:
+            return _to_floats(self._update_v1(batch, dynamics_batches or (lambda: batch)))
         metrics, latents = self.update_world_model(batch)
         if self.dynamics_due():
             metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
@@ -199,23 +211,28 @@ class Learner:
             metrics.update(self.update_value(trajectory))
         return _to_floats(metrics)
 
-    def _update_concurrently(
+    def _update_v1(
         self, batch: TensorDict, dynamics_batches: Callable[[], TensorDict]
     ) -> dict[str, torch.Tensor]:
         """:meth:`update` in Dreamer v1's order: the world model's, the actor's and the value's
-        gradients from the parameters the update started with, the first in a second thread
-        beside the other two; then their steps, the ensemble's and the learned slot's."""
+        gradients from the parameters the update started with (the first in the backward
+        thread, if any, beside the other two); then their steps, the ensemble's and the learned
+        slot's."""
         with self._autocast():
             losses, latents = self.world_model_loss(batch)
-        model_grads = gradients_in_thread(self._pool, _sum_losses(losses), self.params["model"])
+        metrics = dict(losses.items())
+        model_grads = None
+        if self.optimizers["model"] is not None:
+            model_grads = start_gradients(_sum_losses(losses), self.params["model"], self._pool)
         with self._autocast():
             actor_losses, trajectory = self.actor_loss(latents)
         actor_grads = gradients(actor_losses["loss_actor"], self.params["actor"], True)
         with self._autocast():
             value_losses = self.value_loss(trajectory)
         value_grads = gradients(_sum_losses(value_losses), self.params["value"])
-        metrics = dict(losses.items()) | dict(actor_losses.items()) | dict(value_losses.items())
-        metrics["grad_norm_model"] = self._apply("model", model_grads())
+        metrics |= dict(actor_losses.items()) | dict(value_losses.items())
+        if model_grads is not None:
+            metrics["grad_norm_model"] = self._apply("model", model_grads())
         metrics |= self._explore_step(latents, batch)
         self.num_updates += 1
         metrics["grad_norm_actor"] = self._apply("actor", actor_grads)

@@ -161,11 +161,6 @@ def validate(cfg: DictConfig) -> None:
     ]
     if missing:
         raise ValueError("; ".join(_MISSING_HINTS.get(k, f"missing value: {k}") for k in missing))
-    if cfg.learner.concurrent and cfg.threads is not None and cfg.threads < 2:
-        raise ValueError(
-            f"learner.concurrent=true runs an update in two threads: it needs threads >= 2, "
-            f"got threads={cfg.threads}"
-        )
     if pretrains_dynamics(cfg) and cfg.mode != Mode.train:
         raise ValueError(
             f"dynamics.checkpoint={PRETRAIN} pretrains the frozen slot inside a training run "
@@ -211,6 +206,7 @@ def validate(cfg: DictConfig) -> None:
         ("train.prefill_policy", ("random", "mixed")),
         ("eval.lake", ("evaluation", "random", "held_out")),
         ("learner.precision", ("fp32", "bf16", "auto")),
+        ("learner.order", ("model_first", "v1")),
     ):
         if OmegaConf.select(cfg, key) not in choices:
             raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")

@@ -182,7 +182,7 @@ class Training:
         actor and value on imagined trajectories; the warm-up's without actor and value), each
         on a replayed batch; every ``train.checkpoint_every_updates`` the training metrics and a
         checkpoint."""
-        with torch_threads(update_threads(self.cfg.threads, self.learner.concurrent)):
+        with torch_threads(update_threads(self.cfg.threads, self.learner.backward_thread)):
             while not stop.requested:
                 owed = next((k for k in OWED if self.counters[k] > 0), None)
                 if owed is None:

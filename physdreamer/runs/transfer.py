@@ -118,7 +118,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     every = cfg.train.checkpoint_every_updates
     bar = progress(cfg.transfer.updates, "transfer (offline)", cfg.progress)
     bar.update(learner.num_updates)
-    threads = update_threads(cfg.threads, learner.concurrent)
+    threads = update_threads(cfg.threads, learner.backward_thread)
     with GracefulStop() as stop, torch_threads(threads):
         while learner.num_updates < cfg.transfer.updates and not stop.requested:
             metrics = learner.update(sample_slices(replay))

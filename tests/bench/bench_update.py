@@ -11,16 +11,16 @@ machine's fp32 matmul peak, measured in the same run.
     python tests/bench/bench_update.py --presets-only --threads 1 \
         --variant "decode all=agent.model.decode_stride=1"   # what one option costs
 
-A learner with ``learner.concurrent=true`` is timed as one ``Learner.update`` (its phases
-overlap), each of its two threads on half the ``--threads`` as in a run, its FLOPs counted on
-the same update done phase by phase. Agents take turns (one
+A learner with a backward thread (``learner.order=v1`` on two or more threads) is timed as one
+``Learner.update`` (its phases overlap), each of its two threads on half the ``--threads`` as
+in a run, its FLOPs counted on the same update done phase by phase. Agents take turns (one
 update each, round robin) so that a machine whose speed drifts
 affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
 ``dynamics``), ``actor`` (imagination and its backward), ``value``. The learned slot trains on
 its schedule (every 10th update runs 50 dynamics steps): the median is the typical update,
 ``mean`` amortises them. Where the CPU multiplies bf16 in hardware, the default also runs
-with ``learner.precision=bf16`` (autocast) as a row of its own, and on two or more threads
-with ``learner.concurrent=true``.
+with ``learner.precision=bf16`` (autocast) as a row of its own, and with ``learner.order=v1``
+(on two or more threads: its backward thread).
 """
 
 from __future__ import annotations
@@ -81,16 +81,16 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
     )
 
 
-def preset_learner(overrides: list[str]) -> Learner:
+def preset_learner(overrides: list[str], threads: int) -> Learner:
     """The agent and learner of ``launch.py <overrides>`` (its config, built by
-    ``physdreamer.runs.build``), at the preset's own sizes and options."""
+    ``physdreamer.runs.build``) on ``threads``, at the preset's own sizes and options."""
     import physdreamer.config
 
     physdreamer.config.register()
     from physdreamer.runs.build import build_agent, build_learner
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=overrides)
+        cfg = compose("config", overrides=[*overrides, f"threads={threads}"])
     return build_learner(cfg, build_agent(cfg))
 
 
@@ -112,12 +112,12 @@ def our_update_fn(
     learner: Learner, batch_size: int, seq_len: int, whole: bool = False
 ) -> Callable[[], dict[str, float]]:
     """One full update of ``learner`` per call, the phases of ``Learner.update`` timed one by
-    one, or (``whole``) ``Learner.update`` itself timed as one (a concurrent learner's phases
+    one, or (``whole``) ``Learner.update`` itself timed as one (a backward thread's phases
     overlap)."""
     batch = synthetic_batch(batch_size, seq_len)
 
     def update_whole() -> dict[str, float]:
-        threads = update_threads(torch.get_num_threads(), learner.concurrent)
+        threads = update_threads(torch.get_num_threads(), learner.backward_thread)
         start = time.perf_counter()
         with torch_threads(threads):  # as a run of --threads CPUs runs it
             learner.update(batch)
@@ -195,8 +195,7 @@ def main() -> None:
         presets["the default, bf16 autocast"] = ["learner.precision=bf16"]
     else:
         print("no bf16 row: this CPU has neither AVX-512-BF16 nor AMX")
-    if args.threads >= 2:  # two threads of half the CPUs each (a run refuses it on one)
-        presets["the default, concurrent"] = ["learner.concurrent=true"]
+    presets["the default, learner.order=v1"] = ["learner.order=v1"]
     for variant in args.variant:
         label, _, overrides = variant.partition("=")
         presets[label] = overrides.split()
@@ -209,8 +208,8 @@ def main() -> None:
                 learner = Learner(make_agent(name, args.horizon, Path(folder)))
                 updates[name] = our_update_fn(learner, **sizes)
         for label, overrides in presets.items():
-            learner = preset_learner(overrides)
-            updates[label] = our_update_fn(learner, **sizes, whole=learner.concurrent)
+            learner = preset_learner(overrides, args.threads)
+            updates[label] = our_update_fn(learner, **sizes, whole=learner.backward_thread)
             counted[label] = our_update_fn(learner, **sizes)
         for update in updates.values():
             for _ in range(args.warmup):
