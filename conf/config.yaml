@@ -34,7 +34,6 @@ learner:
   value_lr: 8.0e-4
   actor_lr: 3.0e-4
   precision: fp32   # bf16: autocast where the CPU has AVX-512-BF16 or AMX; auto: bf16 where it has
-  order: model_first  # v1: every gradient from the update's starting parameters, then the steps
 eval:
   episodes: 3
 

@@ -129,7 +129,6 @@ def test_next_save_removes_a_killed_saves_temp_file(tmp_path: Path):
         ("train.prefill_hold=0", "train.prefill_hold"),
         ("train.disk_reserve_mb=-1", "train.disk_reserve_mb"),
         ("train.prefill_policy=expert", "train.prefill_policy"),
-        ("learner.order=v2", "learner.order"),
     ],
 )
 def test_validate_rejects_out_of_range_and_non_finite_values(override: str, key: str):

@@ -6,20 +6,11 @@ first; imagination starts from its detached posteriors, and every step different
 w.r.t. its own parameters only (``torch.autograd.grad``), so no actor gradient lands in the
 world model or the value, and no value gradient in the actor (``ActorLoss`` also holds the world
 model out of its graph).
-
-``order``: "model_first" steps the world model before imagination starts from it; "v1" is
-Dreamer v1's order, every gradient from the parameters the update started with, then every
-step. In the v1 order the world model's backward pass can run in a second thread
-(``backward_thread``) while imagination, the actor's and the value's passes run in the first:
-the two graphs share no tensor that needs a gradient, and a backward pass runs in C++ without
-the GIL. The thread changes no number (``tests/test_learner.py``).
 """
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from tensordict import TensorDict
@@ -32,29 +23,6 @@ from physdreamer.agent.losses import DynamicsLoss, KLOptions
 from physdreamer.agent.precision import autocast, resolve_precision
 
 OPTIMIZERS = ("model", "dynamics", "actor", "value", "explore")
-ORDERS = ("model_first", "v1")
-
-
-def gradients(
-    loss: torch.Tensor, params: list[nn.Parameter], retain_graph: bool = False
-) -> tuple[torch.Tensor | None, ...]:
-    """The gradients of ``loss`` w.r.t. ``params`` and nothing else (``torch.autograd.grad``)."""
-    return torch.autograd.grad(loss, params, retain_graph=retain_graph, allow_unused=True)
-
-
-def apply_gradients(
-    optimizer: torch.optim.Optimizer,
-    params: list[nn.Parameter],
-    grads: Iterable[torch.Tensor | None],
-    clip: float,
-) -> torch.Tensor:
-    """Set the grads of ``params`` to ``grads``, clip their norm to ``clip``, step; returns the
-    norm before clipping (a tensor: no sync)."""
-    for param, grad in zip(params, grads, strict=True):
-        param.grad = grad
-    norm = nn.utils.clip_grad_norm_(params, clip, foreach=True)
-    optimizer.step()
-    return norm
 
 
 def clipped_step(
@@ -64,28 +32,15 @@ def clipped_step(
     clip: float,
     retain_graph: bool = False,
 ) -> torch.Tensor:
-    """One step of ``optimizer`` on ``loss``'s gradients w.r.t. ``params`` alone, clipped to
-    ``clip``; returns the norm before clipping."""
-    return apply_gradients(optimizer, params, gradients(loss, params, retain_graph), clip)
-
-
-def start_gradients(
-    loss: torch.Tensor, params: list[nn.Parameter], pool: ThreadPoolExecutor | None
-) -> Callable[[], tuple[torch.Tensor | None, ...]]:
-    """``gradients(loss, params)``, now, or in ``pool``'s thread, returning once its backward
-    pass has begun (after autograd checked that ``params`` require grad, so the caller may now
-    hold them out of a graph of its own). The returned callable gives the gradients, waiting
-    for them."""
-    if pool is None:
-        grads = gradients(loss, params)
-        return lambda: grads
-    started = threading.Event()
-    hook = loss.grad_fn.register_prehook(lambda grad_outputs: started.set())
-    future = pool.submit(gradients, loss, params)
-    while not started.wait(0.001) and not future.done():
-        pass
-    hook.remove()
-    return future.result
+    """Set the grads of ``params`` (and of nothing else: ``torch.autograd.grad``) to those of
+    ``loss``, clip their norm to ``clip``, step; returns the norm before clipping (a tensor: no
+    sync)."""
+    grads = torch.autograd.grad(loss, params, retain_graph=retain_graph, allow_unused=True)
+    for param, grad in zip(params, grads, strict=True):
+        param.grad = grad
+    norm = nn.utils.clip_grad_norm_(params, clip, foreach=True)
+    optimizer.step()
+    return norm
 
 
 def _sum_losses(losses: TensorDict) -> torch.Tensor:
@@ -114,7 +69,7 @@ class Learner:
     optimizer and run without gradient; the reward head trains iff ``train_reward``.
     ``precision``: the losses' forward passes in exact "fp32", in "bf16" autocast, or "auto"
     (bf16 where the hardware has it; ``physdreamer.agent.precision``); ``self.precision`` is
-    the resolved one. ``order`` and ``backward_thread``: the module docstring.
+    the resolved one.
     """
 
     def __init__(
@@ -132,8 +87,6 @@ class Learner:
         train_env_model: bool = True,
         train_reward: bool = True,
         precision: str = "fp32",
-        order: str = "model_first",
-        backward_thread: bool = False,
     ) -> None:
         dynamics = agent.dynamics
         self.device_type = next(agent.parameters()).device.type
@@ -173,13 +126,6 @@ class Learner:
         self.optimizers = {name: _adam(self.params[name], lrs[name]) for name in OPTIMIZERS}
         self.num_updates = 0
         self.num_dynamics_updates = 0
-        if order not in ORDERS or (backward_thread and order != "v1"):
-            raise ValueError(
-                f"order must be one of {', '.join(ORDERS)} (backward_thread needs 'v1'), got "
-                f"{order!r}, backward_thread={backward_thread}"
-            )
-        self.order, self.backward_thread = order, backward_thread
-        self._pool = ThreadPoolExecutor(1, "backward") if backward_thread else None
 
     def _autocast(self):
         return autocast(self.precision, self.device_type)
@@ -200,8 +146,6 @@ class Learner:
         models only, no actor or value step (a model warm-up). Returns float metrics: ``loss_*``
         of each objective (dynamics ones averaged over its steps, present only on updates that
         ran them) and ``grad_norm_*``."""
-        if self.order == "v1" and behaviour:
-            return _to_floats(self._update_v1(batch, dynamics_batches or (lambda: batch)))
         metrics, latents = self.update_world_model(batch)
         if self.dynamics_due():
             metrics.update(self.update_dynamics(dynamics_batches or (lambda: batch)))
@@ -211,40 +155,6 @@ class Learner:
             metrics.update(self.update_value(trajectory))
         return _to_floats(metrics)
 
-    def _update_v1(
-        self, batch: TensorDict, dynamics_batches: Callable[[], TensorDict]
-    ) -> dict[str, torch.Tensor]:
-        """:meth:`update` in Dreamer v1's order: the world model's, the actor's and the value's
-        gradients from the parameters the update started with (the first in the backward
-        thread, if any, beside the other two); then their steps, the ensemble's and the learned
-        slot's."""
-        with self._autocast():
-            losses, latents = self.world_model_loss(batch)
-        metrics = dict(losses.items())
-        model_grads = None
-        if self.optimizers["model"] is not None:
-            model_grads = start_gradients(_sum_losses(losses), self.params["model"], self._pool)
-        with self._autocast():
-            actor_losses, trajectory = self.actor_loss(latents)
-        actor_grads = gradients(actor_losses["loss_actor"], self.params["actor"], True)
-        with self._autocast():
-            value_losses = self.value_loss(trajectory)
-        value_grads = gradients(_sum_losses(value_losses), self.params["value"])
-        metrics |= dict(actor_losses.items()) | dict(value_losses.items())
-        if model_grads is not None:
-            metrics["grad_norm_model"] = self._apply("model", model_grads())
-        metrics |= self._explore_step(latents, batch)
-        self.num_updates += 1
-        metrics["grad_norm_actor"] = self._apply("actor", actor_grads)
-        metrics["grad_norm_value"] = self._apply("value", value_grads)
-        self._update_slow_value()
-        if self.dynamics_due():
-            metrics.update(self.update_dynamics(dynamics_batches))
-        return metrics
-
-    def _apply(self, name: str, grads: Iterable[torch.Tensor | None]) -> torch.Tensor:
-        return apply_gradients(self.optimizers[name], self.params[name], grads, self.grad_clip)
-
     def update_world_model(self, batch: TensorDict) -> tuple[dict[str, torch.Tensor], TensorDict]:
         """World-model step (validates ``batch`` first); counts an update. Returns its metrics
         and the detached posterior latents ``[B, T + 1]``."""
@@ -253,18 +163,13 @@ class Learner:
         metrics = dict(losses.items())
         if self.optimizers["model"] is not None:
             metrics["grad_norm_model"] = self._step("model", _sum_losses(losses))
-        metrics |= self._explore_step(latents, batch)
+        if self.explore_loss is not None:  # the ensemble, on the same (detached) latents
+            with self._autocast():
+                explore = self.explore_loss(latents, batch.get("action"))
+            self._step("explore", explore["loss_explore"])
+            metrics |= dict(explore.items())
         self.num_updates += 1
         return metrics, latents
-
-    def _explore_step(self, latents: TensorDict, batch: TensorDict) -> dict[str, torch.Tensor]:
-        """The ensemble's step on the same (detached) latents, if there is one; its metrics."""
-        if self.explore_loss is None:
-            return {}
-        with self._autocast():
-            explore = self.explore_loss(latents, batch.get("action"))
-        self._step("explore", explore["loss_explore"])
-        return dict(explore.items())
 
     def dynamics_due(self) -> bool:
         """Whether the learned slot's schedule asks for its updates after this update."""
@@ -296,17 +201,13 @@ class Learner:
         with self._autocast():
             losses = self.value_loss(trajectory)
         grad_norm = self._step("value", _sum_losses(losses))
-        self._update_slow_value()
-        return dict(losses.items()) | {"grad_norm_value": grad_norm}
-
-    def _update_slow_value(self) -> None:
-        """The slow value's EMA towards the value, if there is one."""
         slow = self.agent.slow_value
         if slow is not None:
             with torch.no_grad():
                 torch._foreach_lerp_(
                     list(slow.parameters()), self.params["value"], self.agent.slow_value_rate
                 )
+        return dict(losses.items()) | {"grad_norm_value": grad_norm}
 
     def state_dict(self) -> dict:
         """Optimiser states and counters (the modules are saved with ``agent.state_dict()``)."""

@@ -132,10 +132,6 @@ class LearnerConf:
     grad_clip: float = 100.0
     # fp32 (exact) | bf16 (autocast; needs AVX-512-BF16 or AMX) | auto (bf16 where the CPU has it)
     precision: str = "fp32"
-    # model_first: the world model steps, then imagination starts from it | v1: Dreamer v1's
-    # order, every gradient from the update's starting parameters, then the steps (on two or
-    # more threads the world model's backward pass runs beside imagination)
-    order: str = "model_first"
 
 
 @dataclass

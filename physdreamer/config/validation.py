@@ -206,7 +206,6 @@ def validate(cfg: DictConfig) -> None:
         ("train.prefill_policy", ("random", "mixed")),
         ("eval.lake", ("evaluation", "random", "held_out")),
         ("learner.precision", ("fp32", "bf16", "auto")),
-        ("learner.order", ("model_first", "v1")),
     ):
         if OmegaConf.select(cfg, key) not in choices:
             raise ValueError(f"{key} must be one of {choices}, got {OmegaConf.select(cfg, key)!r}")

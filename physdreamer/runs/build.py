@@ -48,8 +48,6 @@ def build_learner(cfg: DictConfig, agent: nn.Module, **overrides) -> Learner:
         value_lr=cfg.learner.value_lr,
         grad_clip=cfg.learner.grad_clip,
         precision=cfg.learner.precision,
-        order=cfg.learner.get("order", "model_first"),  # run folders from before it
-        backward_thread=cfg.learner.get("order") == "v1" and (cfg.threads or 1) >= 2,
         dynamics_lr=cfg.dynamics.lr,
         dynamics_train_every=cfg.dynamics.train_every,
         dynamics_train_steps=cfg.dynamics.train_steps,

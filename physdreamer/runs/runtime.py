@@ -168,12 +168,6 @@ def job_threads(threads: int | None) -> int:
     return max(1, min(DEFAULT_THREADS, len(os.sched_getaffinity(0))))
 
 
-def update_threads(threads: int, backward_thread: bool) -> int:
-    """The torch intra-op threads of an update on ``threads`` CPUs: all of them, or half for
-    each of the two threads of a learner with a backward thread (``learner.order=v1``)."""
-    return max(1, threads // 2) if backward_thread else threads
-
-
 @contextmanager
 def torch_threads(n: int) -> Iterator[None]:
     """Run a block with ``n`` torch intra-op threads. Acting on one observation is fastest on

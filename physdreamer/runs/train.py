@@ -39,13 +39,7 @@ from physdreamer.runs.replay import (
     save_replay,
 )
 from physdreamer.runs.run import Run, check_free_space, discard_orphan_replay
-from physdreamer.runs.runtime import (
-    GracefulStop,
-    progress,
-    seed_everything,
-    torch_threads,
-    update_threads,
-)
+from physdreamer.runs.runtime import GracefulStop, progress, seed_everything, torch_threads
 
 #: the lake seed offset of the evaluations during training
 EVAL_SEED = 10_000
@@ -182,7 +176,7 @@ class Training:
         actor and value on imagined trajectories; the warm-up's without actor and value), each
         on a replayed batch; every ``train.checkpoint_every_updates`` the training metrics and a
         checkpoint."""
-        with torch_threads(update_threads(self.cfg.threads, self.learner.backward_thread)):
+        with torch_threads(self.cfg.threads):
             while not stop.requested:
                 owed = next((k for k in OWED if self.counters[k] > 0), None)
                 if owed is None:

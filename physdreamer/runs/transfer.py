@@ -20,13 +20,7 @@ from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import reopen_replay, sample_slices
 from physdreamer.runs.run import Run
-from physdreamer.runs.runtime import (
-    GracefulStop,
-    progress,
-    seed_everything,
-    torch_threads,
-    update_threads,
-)
+from physdreamer.runs.runtime import GracefulStop, progress, seed_everything
 from physdreamer.runs.train import check_settings
 
 ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
@@ -118,8 +112,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     every = cfg.train.checkpoint_every_updates
     bar = progress(cfg.transfer.updates, "transfer (offline)", cfg.progress)
     bar.update(learner.num_updates)
-    threads = update_threads(cfg.threads, learner.backward_thread)
-    with GracefulStop() as stop, torch_threads(threads):
+    with GracefulStop() as stop:
         while learner.num_updates < cfg.transfer.updates and not stop.requested:
             metrics = learner.update(sample_slices(replay))
             bar.update(1)

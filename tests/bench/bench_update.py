@@ -11,16 +11,12 @@ machine's fp32 matmul peak, measured in the same run.
     python tests/bench/bench_update.py --presets-only --threads 1 \
         --variant "decode all=agent.model.decode_stride=1"   # what one option costs
 
-A learner with a backward thread (``learner.order=v1`` on two or more threads) is timed as one
-``Learner.update`` (its phases overlap), each of its two threads on half the ``--threads`` as
-in a run, its FLOPs counted on the same update done phase by phase. Agents take turns (one
-update each, round robin) so that a machine whose speed drifts
+Agents take turns (one update each, round robin) so that a machine whose speed drifts
 affects all of them alike. Per phase: ``world_model`` (+ the learned slot's scheduled updates,
 ``dynamics``), ``actor`` (imagination and its backward), ``value``. The learned slot trains on
 its schedule (every 10th update runs 50 dynamics steps): the median is the typical update,
 ``mean`` amortises them. Where the CPU multiplies bf16 in hardware, the default also runs
-with ``learner.precision=bf16`` (autocast) as a row of its own, and with ``learner.order=v1``
-(on two or more threads: its backward thread).
+with ``learner.precision=bf16`` (autocast) as a row of its own.
 """
 
 from __future__ import annotations
@@ -46,7 +42,6 @@ from physdreamer.agent.dynamics import LearnedDynamics, load_frozen_dynamics, sa
 from physdreamer.agent.dynamics.analytic import AnalyticHeronDynamics  # noqa: E402
 from physdreamer.agent.learner import Learner  # noqa: E402
 from physdreamer.agent.precision import bf16_supported  # noqa: E402
-from physdreamer.runs.runtime import torch_threads, update_threads  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the rows built as ``launch.py <overrides>`` builds them (``--variant`` adds more)
@@ -81,16 +76,16 @@ def synthetic_batch(batch_size: int, seq_len: int, n_beams: int = 256, seed: int
     )
 
 
-def preset_learner(overrides: list[str], threads: int) -> Learner:
+def preset_learner(overrides: list[str]) -> Learner:
     """The agent and learner of ``launch.py <overrides>`` (its config, built by
-    ``physdreamer.runs.build``) on ``threads``, at the preset's own sizes and options."""
+    ``physdreamer.runs.build``), at the preset's own sizes and options."""
     import physdreamer.config
 
     physdreamer.config.register()
     from physdreamer.runs.build import build_agent, build_learner
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[*overrides, f"threads={threads}"])
+        cfg = compose("config", overrides=overrides)
     return build_learner(cfg, build_agent(cfg))
 
 
@@ -109,19 +104,11 @@ def make_agent(name: str, horizon: int, folder: Path) -> torch.nn.Module:
 
 
 def our_update_fn(
-    learner: Learner, batch_size: int, seq_len: int, whole: bool = False
+    learner: Learner, batch_size: int, seq_len: int
 ) -> Callable[[], dict[str, float]]:
     """One full update of ``learner`` per call, the phases of ``Learner.update`` timed one by
-    one, or (``whole``) ``Learner.update`` itself timed as one (a backward thread's phases
-    overlap)."""
+    one."""
     batch = synthetic_batch(batch_size, seq_len)
-
-    def update_whole() -> dict[str, float]:
-        threads = update_threads(torch.get_num_threads(), learner.backward_thread)
-        start = time.perf_counter()
-        with torch_threads(threads):  # as a run of --threads CPUs runs it
-            learner.update(batch)
-        return {"update": time.perf_counter() - start}
 
     def update() -> dict[str, float]:
         times = {}
@@ -140,7 +127,7 @@ def our_update_fn(
         times["value"] = time.perf_counter() - start
         return times
 
-    return update_whole if whole else update
+    return update
 
 
 def matmul_peak_gflops(threads: int, n: int = 1024, reps: int = 20) -> float:
@@ -195,26 +182,23 @@ def main() -> None:
         presets["the default, bf16 autocast"] = ["learner.precision=bf16"]
     else:
         print("no bf16 row: this CPU has neither AVX-512-BF16 nor AMX")
-    presets["the default, learner.order=v1"] = ["learner.order=v1"]
     for variant in args.variant:
         label, _, overrides = variant.partition("=")
         presets[label] = overrides.split()
     paper = ["physdreamer(learned)", "physdreamer(frozen)", "physdreamer(analytic)", "dreamer"]
     with tempfile.TemporaryDirectory() as folder:
-        updates, counted = {}, {}  # counted: the same update in this thread, for its FLOPs
+        updates = {}
         if not args.presets_only:
             updates["reference (TorchRL)"] = reference_update_fn(**sizes, horizon=args.horizon)
             for name in paper:
                 learner = Learner(make_agent(name, args.horizon, Path(folder)))
                 updates[name] = our_update_fn(learner, **sizes)
         for label, overrides in presets.items():
-            learner = preset_learner(overrides, args.threads)
-            updates[label] = our_update_fn(learner, **sizes, whole=learner.backward_thread)
-            counted[label] = our_update_fn(learner, **sizes)
+            updates[label] = our_update_fn(preset_learner(overrides), **sizes)
         for update in updates.values():
             for _ in range(args.warmup):
                 update()
-        flops = {name: update_flops(counted.get(name, update)) for name, update in updates.items()}
+        flops = {name: update_flops(update) for name, update in updates.items()}
         peak = matmul_peak_gflops(args.threads)
         timed: dict[str, list[dict[str, float]]] = {name: [] for name in updates}
         for _ in range(args.runs):  # round robin: a machine that slows down slows every agent
