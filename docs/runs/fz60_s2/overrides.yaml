@@ -1,0 +1,5 @@
+- seed=2
+- threads=1
+- progress=false
+- dynamics=frozen
+- dynamics.checkpoint=pretrain
