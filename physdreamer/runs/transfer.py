@@ -91,7 +91,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
     keep_reward = copy_environment_model(source_agent, agent)
     learner = build_learner(target_cfg, agent, train_env_model=False, train_reward=not keep_reward)
     meta = checkpoint_meta(target_cfg) | {"transfer": cfg.transfer.name}
-    rows = 0
+    rows: int | None = 0
     if run.checkpoint.exists():
         rows = continue_transfer(run, target_cfg, agent, learner, meta, cfg.transfer.updates)
     t = source_cfg.train
@@ -135,11 +135,11 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
 
 def continue_transfer(
     run: Run, cfg: DictConfig, agent: nn.Module, learner: Learner, meta: dict, updates: int
-) -> int:
+) -> int | None:
     """Load ``run``'s checkpoint of a stopped transfer into ``agent`` and ``learner``, checking
     first that it was trained with ``cfg``'s learning settings and architecture (``meta``) and
     is not past ``updates``, each refusal naming the setting; returns the metrics rows it had
-    logged."""
+    logged (None from a transfer that did not record them: keep them all)."""
     saved = read_checkpoint(run.checkpoint)
     check_settings(saved["meta"], cfg, run.checkpoint)
     done = saved["counters"]["updates"]
@@ -155,7 +155,7 @@ def continue_transfer(
         expected_meta=meta,
     )["counters"]
     print(f"[physdreamer] resumed the transfer in {run.root} at {done} updates")
-    return counters["metrics_rows"]
+    return counters.get("metrics_rows")
 
 
 def transfer_figures(cfg: DictConfig, run: Run) -> None:
