@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
+from physdreamer.agent.learner import Learner
 from physdreamer.config import EPISODE_STEPS, learning_settings, settings_differences
 from physdreamer.results.curves import learning_curves
 from physdreamer.results.plots import proprio_prediction
@@ -105,14 +106,7 @@ class Training:
             "updates_owed": 0, "warmup_owed": 0, "eval_owed": 0, "eval_updates": 0,
         }
         if run.checkpoint.exists():
-            # before loading, so that a changed size is named as the setting, not as a shape
-            check_settings(read_checkpoint(run.checkpoint)["meta"], cfg, run.checkpoint)
-            self.counters |= load_checkpoint(
-                run.checkpoint,
-                modules={"agent": self.agent},
-                optimizers={"learner": self.learner},
-                expected_meta=self.meta,
-            )["counters"]
+            self.counters |= load_checked(run.checkpoint, cfg, self.agent, self.learner, self.meta)
             self.replay = reopen_replay(
                 run.replay, t.replay_capacity, t.seq_len, t.batch_size,
                 writes=self.counters.get("replay_writes"),  # None in older checkpoints: unchecked
@@ -281,6 +275,18 @@ class Training:
         if self.collector is not None:
             self.collector.shutdown()
         self.logger.close()
+
+
+def load_checked(
+    path: Path, cfg: DictConfig, agent: torch.nn.Module, learner: Learner, meta: dict
+) -> dict[str, int]:
+    """Continue ``path`` (a run's checkpoint) into ``agent`` and ``learner``: its learning
+    settings checked against ``cfg`` first (so that a changed size is named as the setting,
+    not as a shape), then its ``meta`` and shapes; returns its counters."""
+    check_settings(read_checkpoint(path)["meta"], cfg, path)
+    return load_checkpoint(
+        path, modules={"agent": agent}, optimizers={"learner": learner}, expected_meta=meta
+    )["counters"]
 
 
 def check_settings(meta: dict, cfg: DictConfig, path: Path) -> None:

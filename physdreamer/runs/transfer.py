@@ -15,13 +15,13 @@ from physdreamer.config import learning_settings, run_folder_config, target_conf
 from physdreamer.results.curves import learning_curves
 from physdreamer.results.plots import reward_boxplot, trajectories
 from physdreamer.runs.build import build_agent, build_learner, checkpoint_meta, resolve_device
-from physdreamer.runs.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+from physdreamer.runs.checkpoint import load_checkpoint, save_checkpoint
 from physdreamer.runs.evaluate import run_evaluation
 from physdreamer.runs.metrics import MetricsLogger
 from physdreamer.runs.replay import reopen_replay, sample_slices
 from physdreamer.runs.run import Run
 from physdreamer.runs.runtime import GracefulStop, progress, seed_everything
-from physdreamer.runs.train import check_settings
+from physdreamer.runs.train import EVAL_SEED, load_checked
 
 ENVIRONMENT_MODEL = ("encoder", "env_rssm", "laser_decoder")
 
@@ -126,7 +126,7 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
         f"{learner.num_updates} of {cfg.transfer.updates} updates (saved); continue with "
         f"resume={run.root}"
     )
-    stats = run_evaluation(target_cfg, agent, run, "transfer", cfg.seed + 10_000)
+    stats = run_evaluation(target_cfg, agent, run, "transfer", cfg.seed + EVAL_SEED)
     logger.log(stats, 0, learner.num_updates)
     logger.close()
     transfer_figures(cfg, run)
@@ -136,25 +136,17 @@ def transfer(cfg: DictConfig, run_dir: str | Path) -> dict[str, float]:
 def continue_transfer(
     run: Run, cfg: DictConfig, agent: nn.Module, learner: Learner, meta: dict, updates: int
 ) -> int | None:
-    """Load ``run``'s checkpoint of a stopped transfer into ``agent`` and ``learner``, checking
-    first that it was trained with ``cfg``'s learning settings and architecture (``meta``) and
-    is not past ``updates``, each refusal naming the setting; returns the metrics rows it had
-    logged (None from a transfer that did not record them: keep them all)."""
-    saved = read_checkpoint(run.checkpoint)
-    check_settings(saved["meta"], cfg, run.checkpoint)
-    done = saved["counters"]["updates"]
-    if done > updates:
+    """Load ``run``'s checkpoint of a stopped transfer into ``agent`` and ``learner``
+    (:func:`load_checked`: ``cfg``'s learning settings, ``meta``), refusing one past
+    ``updates``; returns the metrics rows it had logged (None from a transfer that did not
+    record them: keep them all)."""
+    counters = load_checked(run.checkpoint, cfg, agent, learner, meta)
+    if counters["updates"] > updates:
         raise ValueError(
-            f"checkpoint {run.checkpoint} is at {done} updates, more than "
+            f"checkpoint {run.checkpoint} is at {counters['updates']} updates, more than "
             f"transfer.updates={updates}: transfer into a new folder"
         )
-    counters = load_checkpoint(
-        run.checkpoint,
-        modules={"agent": agent},
-        optimizers={"learner": learner},
-        expected_meta=meta,
-    )["counters"]
-    print(f"[physdreamer] resumed the transfer in {run.root} at {done} updates")
+    print(f"[physdreamer] resumed the transfer in {run.root} at {counters['updates']} updates")
     return counters.get("metrics_rows")
 
 
