@@ -24,7 +24,12 @@ MIN_FOLLOW_LENGTH = 100.0  # m, so that a 500-step episode (≈ 42 m) does not l
 MAX_JOIN_TURN = 0.1  # rad, offset joins turning more than this are drawn as arcs or loops
 RADIUS_RANGE = (35.0, 60.0)  # m, mean radius of a random lake
 MAX_ATTEMPTS = 100  # random shapes tried per seed before giving up
-_TRAIN_STREAM, _HELD_OUT_STREAM = 0, 1  # disjoint random streams for random and held-out lakes
+PENINSULA_REACH = (0.5, 0.85)  # share of the lake's radius a random peninsula reaches inwards
+PENINSULA_HALF_ANGLE = (0.3, 0.8)  # rad, half the angle a random peninsula spans at its root
+PENINSULA_TIP_RADIUS = (1.5, 4.0)  # m, a random peninsula's rounded tip
+BEND_RADIUS = 14.0  # m, least radius of a peninsula lake's water-side bends (follow line: 4 m)
+# disjoint random streams for random, held-out and peninsula lakes
+_TRAIN_STREAM, _HELD_OUT_STREAM, _PENINSULA_STREAM = 0, 1, 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,15 +316,43 @@ def _polar_curve(radius: np.ndarray) -> np.ndarray:
 _THETA = np.linspace(0.0, 2.0 * np.pi, 4096, endpoint=False)
 
 
-def _random_star_shore(rng: np.random.Generator) -> np.ndarray:
-    """r(θ) = R (1 + Σ_k a_k cos(kθ + φ_k)), k = 2..8: a smooth spectrum, a_k ≤ k^-1.5, so
-    Σ a_k < 0.93 and r > 0."""
+def _random_star_radius(rng: np.random.Generator) -> np.ndarray:
+    """r(θ) (4096,) = R (1 + Σ_k a_k cos(kθ + φ_k)), k = 2..8: a smooth spectrum,
+    a_k ≤ k^-1.5, so Σ a_k < 0.93 and r > 0."""
     mean_radius = rng.uniform(*RADIUS_RANGE)
     k = np.arange(2, 9)
     amplitude = rng.uniform(0.0, k**-1.5)
     phase = rng.uniform(0.0, 2.0 * np.pi, len(k))
-    shape = 1.0 + (amplitude * np.cos(np.outer(_THETA, k) + phase)).sum(axis=1)
-    return _resample_closed(_polar_curve(mean_radius * shape), SHORE_SPACING)
+    return mean_radius * (1.0 + (amplitude * np.cos(np.outer(_THETA, k) + phase)).sum(axis=1))
+
+
+def _random_star_shore(rng: np.random.Generator) -> np.ndarray:
+    """A random star-shaped shore (N, 2) of :func:`_random_star_radius`."""
+    return _resample_closed(_polar_curve(_random_star_radius(rng)), SHORE_SPACING)
+
+
+def _wedge(radius: np.ndarray, direction: float, reach: float, half_angle: float) -> np.ndarray:
+    """The radii (4096,) with a wedge peninsula cut in from the shore at angle ``direction``,
+    its tip ``reach`` of the radius there, narrowing linearly over ``half_angle`` rad."""
+    offset = np.angle(np.exp(1j * (_THETA - direction)))
+    root = np.interp(direction % (2.0 * np.pi), _THETA, radius)
+    return radius - reach * root * np.clip(1.0 - np.abs(offset) / half_angle, 0.0, None)
+
+
+def _peninsula_shore(radius: np.ndarray, tip_radius: float) -> np.ndarray:
+    """The shore (N, 2) of radii with a wedge cut in: its water-side bends opened to
+    :data:`BEND_RADIUS`, the tip rounded to ``tip_radius``."""
+    raw = _resample_closed(_polar_curve(radius), 0.5 * SHORE_SPACING)
+    return _resample_closed(_opened(raw, BEND_RADIUS, tip_radius), SHORE_SPACING)
+
+
+def _random_peninsula_shore(rng: np.random.Generator) -> np.ndarray:
+    """A random star-shaped shore with one random wedge peninsula."""
+    radius = _wedge(
+        _random_star_radius(rng), rng.uniform(0.0, 2.0 * np.pi),
+        rng.uniform(*PENINSULA_REACH), rng.uniform(*PENINSULA_HALF_ANGLE),
+    )
+    return _peninsula_shore(radius, rng.uniform(*PENINSULA_TIP_RADIUS))
 
 
 def _lake_from_shore(shore: np.ndarray, target_distance: float, name: str) -> Lake:
@@ -330,12 +363,14 @@ def _lake_from_shore(shore: np.ndarray, target_distance: float, name: str) -> La
 
 
 def _star_lake(stream: int, index: int, target_distance: float, name: str) -> Lake:
-    """First valid random star-shaped lake drawn from the seed sequence (stream, index, try)."""
+    """First valid random lake drawn from the seed sequence (stream, index, try): star-shaped,
+    with a wedge peninsula on the peninsula stream."""
+    shore_of = _random_peninsula_shore if stream == _PENINSULA_STREAM else _random_star_shore
     errors = []
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([stream, index, attempt])
         try:
-            return _lake_from_shore(_random_star_shore(rng), target_distance, name)
+            return _lake_from_shore(shore_of(rng), target_distance, name)
         except ValueError as error:
             errors.append(str(error))
     raise RuntimeError(f"no valid lake in {MAX_ATTEMPTS} attempts for {name}: {errors[-1]}")
@@ -349,6 +384,13 @@ def random_lake(seed: int, target_distance: float = 10.0) -> Lake:
 def held_out_lake(index: int, target_distance: float = 10.0) -> Lake:
     """A star-shaped lake from a random stream disjoint from :func:`random_lake`'s."""
     return _star_lake(_HELD_OUT_STREAM, index, target_distance, f"held-out-{index}")
+
+
+def peninsula_lake(seed: int, target_distance: float = 10.0) -> Lake:
+    """A random star-shaped lake with one wedge peninsula (random direction, reach, width and
+    tip radius: :data:`PENINSULA_REACH` ...), whose follow line turns a hairpin round its tip
+    like the evaluation lake's; valid, deterministic in ``seed``."""
+    return _star_lake(_PENINSULA_STREAM, seed, target_distance, f"peninsula-{seed}")
 
 
 def _opened(shore: np.ndarray, radius: float, tip_radius: float) -> np.ndarray:
@@ -372,6 +414,4 @@ def evaluation_lake(target_distance: float = 10.0) -> Lake:
     base = 52.0 * (1.0 + 0.10 * np.cos(2.0 * _THETA + 0.5) + 0.04 * np.cos(3.0 * _THETA + 2.0))
     offset = np.angle(np.exp(1j * (_THETA - np.pi / 2)))  # peninsula points south from the north
     wedge = 42.0 * np.clip(1.0 - np.abs(offset) / 0.5, 0.0, None)
-    raw = _resample_closed(_polar_curve(base - wedge), 0.5 * SHORE_SPACING)
-    shore = _opened(raw, radius=14.0, tip_radius=2.0)
-    return _lake_from_shore(_resample_closed(shore, SHORE_SPACING), target_distance, "hairpin")
+    return _lake_from_shore(_peninsula_shore(base - wedge, 2.0), target_distance, "hairpin")

@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from envs.lakes import Lake, evaluation_lake, held_out_lake, random_lake
+from envs.lakes import Lake, evaluation_lake, held_out_lake, peninsula_lake, random_lake
 from envs.lidar import DEFAULT_FOV, Lidar
 from envs.params import ROBOTS, Perturbation
 from envs.render import LakeRenderer
@@ -69,7 +69,9 @@ class ShoreFollowingEnv(gym.Env):
 
     ``lake``: "random" (a new random lake per episode drawn from the env's RNG, or the fixed
     ``random_lake(lake_seed)`` when ``lake_seed`` is given), "evaluation" (the hairpin lake),
-    "held_out" (``held_out_lake(lake_seed or 0)``), or a ``Lake``. Perturbations act on the Heron;
+    "held_out" (``held_out_lake(lake_seed or 0)``), or a ``Lake``. With ``peninsula_share`` > 0
+    that share of the random lakes per episode is a :func:`envs.lakes.peninsula_lake` (a wedge
+    peninsula whose tip the follow line turns round). Perturbations act on the Heron;
     for the Husky ``damping_scale`` scales its velocity lag. ``current_direction`` (rad, world
     frame) None draws it per episode. Spawn on the follow line, uniform ±``spawn_lateral`` m,
     at a uniformly random arc position, or ``spawn_before_turn`` m of line before the lake's
@@ -84,6 +86,7 @@ class ShoreFollowingEnv(gym.Env):
         n_beams: int = 256,
         lake: str | Lake = "random",
         lake_seed: int | None = None,
+        peninsula_share: float = 0.0,
         target_distance: float = TARGET_DISTANCE,
         target_speed: float | None = None,
         damping_scale: float = 1.0,
@@ -104,6 +107,9 @@ class ShoreFollowingEnv(gym.Env):
                  "lake_seed", "None or an int >= 0", lake_seed)
         _require(lake_seed is None or lake in ("random", "held_out"), "lake_seed",
                  "None unless lake is 'random' or 'held_out'", lake_seed)
+        _require(0.0 <= peninsula_share <= 1.0, "peninsula_share", "in [0, 1]", peninsula_share)
+        _require(peninsula_share == 0.0 or (lake == "random" and lake_seed is None),
+                 "peninsula_share", "0 unless lake is 'random' with no lake_seed", peninsula_share)
         _require(0 < target_distance < LASER_MAX_RANGE, "target_distance",
                  f"in (0, {LASER_MAX_RANGE}) m", target_distance)
         _require(target_speed is None or target_speed > 0, "target_speed", "None or > 0",
@@ -138,6 +144,7 @@ class ShoreFollowingEnv(gym.Env):
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._fixed_lake = self._fixed_lake_of(lake, lake_seed)
+        self.peninsula_share = float(peninsula_share)
         self.lake: Lake | None = None
         self.lidar: Lidar | None = None
         self.robot: Robot | None = None
@@ -175,7 +182,10 @@ class ShoreFollowingEnv(gym.Env):
         rng = self.np_random
         lake = self._fixed_lake
         if lake is None:
-            lake = random_lake(int(rng.integers(2**31 - 1)), target_distance=self.target_distance)
+            lake_seed = int(rng.integers(2**31 - 1))
+            peninsula = self.peninsula_share > 0.0 and rng.random() < self.peninsula_share
+            draw = peninsula_lake if peninsula else random_lake
+            lake = draw(lake_seed, target_distance=self.target_distance)
         if lake is not self.lake:
             self.lake, self.lidar, self._renderer = lake, self._make_lidar(lake), None
         p = self.perturbation

@@ -167,6 +167,23 @@ def test_random_lake_changes_per_episode_unless_seeded():
     assert fixed.lake is lake and lake.name == "random-5"
 
 
+def test_peninsula_share_draws_that_share_of_peninsula_lakes_and_zero_none():
+    def lake_names(**kwargs) -> list[str]:
+        env = ShoreFollowingEnv(n_beams=16, **kwargs)
+        env.reset(seed=0)
+        names = [env.lake.name]
+        for _ in range(29):
+            env.reset()
+            names.append(env.lake.name)
+        return names
+
+    star = lake_names()
+    assert all(name.startswith("random-") for name in star)
+    assert lake_names(peninsula_share=0.0) == star  # the star lakes' stream is unchanged
+    assert all(name.startswith("peninsula-") for name in lake_names(peninsula_share=1.0))
+    assert 5 <= sum(name.startswith("peninsula-") for name in lake_names(peninsula_share=0.5)) <= 25
+
+
 def test_current_is_fixed_or_drawn_per_episode():
     env = ShoreFollowingEnv(n_beams=16, lake="evaluation", current_speed=0.4,
                             current_direction=math.pi / 2)
@@ -241,6 +258,8 @@ def test_out_of_range_actions_are_clipped():
         (dict(n_beams=0), "n_beams"),
         (dict(lake="pond"), "lake"),
         (dict(lake="evaluation", lake_seed=3), "lake_seed"),
+        (dict(peninsula_share=1.5), "peninsula_share"),
+        (dict(lake="evaluation", peninsula_share=0.5), "peninsula_share"),
         (dict(target_distance=-1.0), "target_distance"),
         (dict(target_speed=0.0), "target_speed"),
         (dict(spawn_lateral=-1.0), "spawn_lateral"),

@@ -8,6 +8,7 @@ from envs.lakes import (
     evaluation_lake,
     follow_line,
     held_out_lake,
+    peninsula_lake,
     random_lake,
     unfollowed_fraction,
     validate_lake,
@@ -98,6 +99,31 @@ def test_evaluation_lake_has_a_followable_hairpin():
     end = np.searchsorted(arcs, arc + 3.0)
     turn = np.abs(lap[end] - lap[: len(arc)])
     assert (3.0 / np.maximum(turn, 1e-12)).min() >= 3.0
+
+
+def clockwise_turn(lake: Lake, span: float = 60.0) -> float:
+    """The most the follow line turns clockwise (degrees, round a peninsula's tip) within
+    ``span`` m of arc."""
+    heading, arc = headings(lake.follow_line)
+    lap = np.concatenate([heading, heading + heading[-1] - heading[0]])
+    arcs = np.concatenate([arc, arc + lake.follow_length])
+    end = np.searchsorted(arcs, arc + span)
+    return float(np.degrees(max(lap[k] - lap[k : end[k]].min() for k in range(len(arc)))))
+
+
+def test_peninsula_lakes_are_valid_and_turn_hairpins_the_star_lakes_do_not():
+    turns = []
+    for seed in range(40):
+        lake = peninsula_lake(seed)
+        validate_lake(lake)
+        error = distance_to_shore(along_closed(lake.follow_line, 0.25), lake.shore) - 10.0
+        assert np.abs(error).max() <= 0.5, (seed, np.abs(error).max())
+        turns.append(clockwise_turn(lake))
+    np.testing.assert_array_equal(peninsula_lake(3).shore, peninsula_lake(3).shore)
+    star = max(clockwise_turn(random_lake(seed)) for seed in range(40))
+    assert clockwise_turn(evaluation_lake()) > 150.0 > star
+    assert np.mean(np.array(turns) > 150.0) >= 0.2  # hairpins like the evaluation lake's
+    assert np.median(turns) > star
 
 
 def test_sharpest_turn_of_the_evaluation_lake_is_its_hairpin():

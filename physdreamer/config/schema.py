@@ -116,6 +116,9 @@ class TrainConf:
     # share of the replayed slices mirrored left-right (the robot's and the lidar's symmetry
     # about the forward axis: physdreamer.runs.replay.mirror_slices; 0: none)
     mirror_share: float = 0.0
+    # share of the training episodes on a random lake with a wedge peninsula (envs.lakes.
+    # peninsula_lake: a hairpin like the evaluation lake's, at random; 0: star-shaped lakes only)
+    peninsula_share: float = 0.0
     batch_size: int = 16
     seq_len: int = 50
     replay_capacity: int = 1_000_000

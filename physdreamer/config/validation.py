@@ -103,6 +103,7 @@ _BOUNDS = (
     ("train.updates_per_episode", 0, True),
     ("train.model_warmup_updates", 0, True),
     ("train.mirror_share", 0, True),
+    ("train.peninsula_share", 0, True),
     ("agent.model.explore_segments", 0, True),
     ("agent.model.explore_correlation", 0, True),
     ("train.eval_every_episodes", 1, True),
@@ -120,6 +121,7 @@ _BOUNDS = (
 #: ``_BOUNDS``
 _UPPER_BOUNDS = (
     ("train.mirror_share", 1, True),
+    ("train.peninsula_share", 1, True),
     ("agent.model.explore_segments", 1, True),
     ("agent.model.explore_correlation", 1, False),
 )

@@ -31,6 +31,7 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
         seed=cfg.seed + counters["episodes"],
         num_envs=cfg.collector.num_envs,
         transforms=(agent.primer(),),
+        peninsula_share=cfg.train.peninsula_share,
     )
     frames = EPISODE_STEPS * cfg.collector.num_envs
     random = cfg.train.prefill_episodes * EPISODE_STEPS > counters["env_steps"]
