@@ -240,20 +240,28 @@ def test_a_named_config_group_stands_for_the_keys_it_determines():
     ]
 
 
-def test_a_key_an_older_run_lacks_takes_its_options_default(tmp_path: Path):
-    """A run saved before ``dynamics.overshoot`` existed groups with one at the default (0),
-    not with one that sets it."""
-    for name, overrides in (("old", ()), ("new", ()), ("set", ("dynamics.overshoot=45",))):
+@pytest.mark.parametrize(
+    ("group", "key", "setting"),
+    [("dynamics", "overshoot", "45"), ("agent.model", "laser_nearest", "true")],
+)
+def test_a_key_an_older_run_lacks_takes_its_options_default(
+    tmp_path: Path, group: str, key: str, setting: str
+):
+    """A run saved before a key of its dynamics or agent option existed (``dynamics.overshoot``,
+    ``agent.model.laser_nearest``) groups with one at the option's default, not with one that
+    sets it."""
+    dotted = f"{group}.{key}"
+    for name, overrides in (("old", ()), ("new", ()), ("set", (f"{dotted}={setting}",))):
         cfg = compose_cfg("experiment=smoke", "dynamics=learned", *overrides)
         if name == "old":
             cfg = OmegaConf.create(OmegaConf.to_container(cfg))  # as a file holds it
-            del cfg.dynamics["overshoot"]
+            del OmegaConf.select(cfg, group)[key]
         (tmp_path / name / ".hydra").mkdir(parents=True)
         OmegaConf.save(cfg, tmp_path / name / ".hydra" / "config.yaml")
-    old, new, overshoot = (load_run(tmp_path / n) for n in ("old", "new", "set"))
-    assert old.flat["dynamics.overshoot"] == 0
+    old, new, other = (load_run(tmp_path / n) for n in ("old", "new", "set"))
+    assert old.flat[dotted] == new.flat[dotted]
     assert splitting_keys([old.flat, new.flat]) == []
-    assert splitting_keys([old.flat, new.flat, overshoot.flat]) == ["dynamics.overshoot"]
+    assert splitting_keys([old.flat, new.flat, other.flat]) == [dotted]
 
 
 def group_names(tmp_path: Path, runs: dict[str, tuple[str, ...]], evaluated: dict) -> set:

@@ -8,7 +8,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from physdreamer.config.schema import DynamicsConf, PerturbationConf, RobotConf
+from physdreamer.config.schema import AgentConf, DynamicsConf, PerturbationConf, RobotConf
 
 #: ``dynamics.checkpoint`` value: pretrain the frozen slot in the training run's own folder
 PRETRAIN = "pretrain"
@@ -80,7 +80,10 @@ def with_groups(cfg: DictConfig, **groups: DictConfig) -> DictConfig:
 #: the configs (launch.py's ``config_path``), inside the package: in a clone
 #: ``physdreamer/conf`` links ``conf/``
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-_SCHEMAS = {"perturbation": PerturbationConf, "robot": RobotConf, "dynamics": DynamicsConf}
+_SCHEMAS = {
+    "perturbation": PerturbationConf, "robot": RobotConf, "dynamics": DynamicsConf,
+    "agent": AgentConf,
+}
 
 
 def _config_dirs() -> list[Path]:

@@ -192,11 +192,11 @@ def effective_config(cfg: DictConfig) -> DictConfig:
 
 
 def with_option_defaults(cfg: DictConfig) -> DictConfig:
-    """``cfg`` with the keys its robot, perturbation and dynamics nodes lack (a run older than
-    the key) taken from their options' files as they are now: a new key's default keeps the
-    behaviour from before it, so an old run does not split from a new one on it."""
+    """``cfg`` with the keys its robot, perturbation, dynamics and agent nodes lack (a run older
+    than the key) taken from their options' files as they are now: a new key's default keeps
+    the behaviour from before it, so an old run does not split from a new one on it."""
     filled = {}
-    for group in ("robot", "perturbation", "dynamics"):
+    for group in ("robot", "perturbation", "dynamics", "agent"):
         node = cfg.get(group)
         try:
             filled[group] = OmegaConf.merge(group_option(group, node.name), node)
