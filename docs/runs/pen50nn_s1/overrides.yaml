@@ -1,0 +1,5 @@
+- seed=1
+- threads=1
+- progress=false
+- train.peninsula_share=0.5
+- agent.model.laser_nearest=true
