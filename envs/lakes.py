@@ -362,7 +362,7 @@ def _lake_from_shore(shore: np.ndarray, target_distance: float, name: str) -> La
     return lake
 
 
-def _star_lake(stream: int, index: int, target_distance: float, name: str) -> Lake:
+def _drawn_lake(stream: int, index: int, target_distance: float, name: str) -> Lake:
     """First valid random lake drawn from the seed sequence (stream, index, try): star-shaped,
     with a wedge peninsula on the peninsula stream."""
     shore_of = _random_peninsula_shore if stream == _PENINSULA_STREAM else _random_star_shore
@@ -378,19 +378,19 @@ def _star_lake(stream: int, index: int, target_distance: float, name: str) -> La
 
 def random_lake(seed: int, target_distance: float = 10.0) -> Lake:
     """A procedural star-shaped lake, valid, deterministic in ``seed``."""
-    return _star_lake(_TRAIN_STREAM, seed, target_distance, f"random-{seed}")
+    return _drawn_lake(_TRAIN_STREAM, seed, target_distance, f"random-{seed}")
 
 
 def held_out_lake(index: int, target_distance: float = 10.0) -> Lake:
     """A star-shaped lake from a random stream disjoint from :func:`random_lake`'s."""
-    return _star_lake(_HELD_OUT_STREAM, index, target_distance, f"held-out-{index}")
+    return _drawn_lake(_HELD_OUT_STREAM, index, target_distance, f"held-out-{index}")
 
 
 def peninsula_lake(seed: int, target_distance: float = 10.0) -> Lake:
     """A random star-shaped lake with one wedge peninsula (random direction, reach, width and
     tip radius: :data:`PENINSULA_REACH` ...), whose follow line turns a hairpin round its tip
     like the evaluation lake's; valid, deterministic in ``seed``."""
-    return _star_lake(_PENINSULA_STREAM, seed, target_distance, f"peninsula-{seed}")
+    return _drawn_lake(_PENINSULA_STREAM, seed, target_distance, f"peninsula-{seed}")
 
 
 def _opened(shore: np.ndarray, radius: float, tip_radius: float) -> np.ndarray:
