@@ -10,6 +10,7 @@ direction (counter-clockwise around the lake), so the shore is always on its RIG
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -362,10 +363,12 @@ def _lake_from_shore(shore: np.ndarray, target_distance: float, name: str) -> La
     return lake
 
 
-def _drawn_lake(stream: int, index: int, target_distance: float, name: str) -> Lake:
-    """First valid random lake drawn from the seed sequence (stream, index, try): star-shaped,
-    with a wedge peninsula on the peninsula stream."""
-    shore_of = _random_peninsula_shore if stream == _PENINSULA_STREAM else _random_star_shore
+def _drawn_lake(
+    stream: int, index: int, target_distance: float, name: str,
+    shore_of: Callable[[np.random.Generator], np.ndarray] = _random_star_shore,
+) -> Lake:
+    """First valid lake whose shore ``shore_of`` draws from the seed sequence
+    (stream, index, try)."""
     errors = []
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([stream, index, attempt])
@@ -390,7 +393,9 @@ def peninsula_lake(seed: int, target_distance: float = 10.0) -> Lake:
     """A random star-shaped lake with one wedge peninsula (random direction, reach, width and
     tip radius: :data:`PENINSULA_REACH` ...), whose follow line turns a hairpin round its tip
     like the evaluation lake's; valid, deterministic in ``seed``."""
-    return _drawn_lake(_PENINSULA_STREAM, seed, target_distance, f"peninsula-{seed}")
+    return _drawn_lake(
+        _PENINSULA_STREAM, seed, target_distance, f"peninsula-{seed}", _random_peninsula_shore
+    )
 
 
 def _opened(shore: np.ndarray, radius: float, tip_radius: float) -> np.ndarray:

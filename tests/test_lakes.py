@@ -39,6 +39,22 @@ def headings(line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.unwrap(np.arctan2(edge[:, 1], edge[:, 0])), arc
 
 
+def two_laps(lake: Lake) -> tuple[np.ndarray, np.ndarray]:
+    """The follow line's unwrapped heading and arc over two laps, so windows wrap round."""
+    heading, arc = headings(lake.follow_line)
+    lap = np.concatenate([heading, heading + heading[-1] - heading[0]])
+    return lap, np.concatenate([arc, arc + lake.follow_length])
+
+
+def clockwise_turn(lake: Lake, span: float = 60.0) -> float:
+    """The most the follow line turns clockwise (degrees, round a peninsula's tip) within
+    ``span`` m of arc."""
+    lap, arcs = two_laps(lake)
+    n = len(lake.follow_line)
+    end = np.searchsorted(arcs, arcs[:n] + span)
+    return float(np.degrees(max(lap[k] - lap[k : end[k]].min() for k in range(n))))
+
+
 def circle(radius: float, n: int) -> np.ndarray:
     theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     return radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
@@ -90,25 +106,12 @@ def test_evaluation_lake_has_a_followable_hairpin():
     total = heading[-1] - heading[0]
     assert total == pytest.approx(2 * np.pi, abs=0.5)  # one counter-clockwise lap
     # within 60 m of arc the line turns clockwise (around the peninsula tip) by more than 150°
-    lap = np.concatenate([heading, heading + heading[-1] - heading[0]])
-    arcs = np.concatenate([arc, arc + lake.follow_length])
-    end = np.searchsorted(arcs, arc + 60.0)
-    clockwise = [lap[k] - lap[k : end[k]].min() for k in range(len(arc))]
-    assert np.degrees(max(clockwise)) > 150.0
+    assert clockwise_turn(lake) > 150.0
     # curvature radius, as arc / |turn| over 3 m windows, at least 3 m everywhere
+    lap, arcs = two_laps(lake)
     end = np.searchsorted(arcs, arc + 3.0)
     turn = np.abs(lap[end] - lap[: len(arc)])
     assert (3.0 / np.maximum(turn, 1e-12)).min() >= 3.0
-
-
-def clockwise_turn(lake: Lake, span: float = 60.0) -> float:
-    """The most the follow line turns clockwise (degrees, round a peninsula's tip) within
-    ``span`` m of arc."""
-    heading, arc = headings(lake.follow_line)
-    lap = np.concatenate([heading, heading + heading[-1] - heading[0]])
-    arcs = np.concatenate([arc, arc + lake.follow_length])
-    end = np.searchsorted(arcs, arc + span)
-    return float(np.degrees(max(lap[k] - lap[k : end[k]].min() for k in range(len(arc)))))
 
 
 def test_peninsula_lakes_are_valid_and_turn_hairpins_the_star_lakes_do_not():
