@@ -75,7 +75,9 @@ class ShoreFollowingEnv(gym.Env):
     for the Husky ``damping_scale`` scales its velocity lag. ``current_direction`` (rad, world
     frame) None draws it per episode. Spawn on the follow line, uniform ±``spawn_lateral`` m,
     at a uniformly random arc position, or ``spawn_before_turn`` m of line before the lake's
-    sharpest turn (e.g. the evaluation lake's hairpin).
+    sharpest turn (e.g. the evaluation lake's hairpin), heading along the line with the shore
+    on the right; ``spawn_reversed_share`` of the episodes head the other way (shore on the
+    left; the reward is the same both ways).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -97,6 +99,7 @@ class ShoreFollowingEnv(gym.Env):
         laser_dropout: float = 0.0,
         spawn_lateral: float = 3.0,
         spawn_before_turn: float | None = None,
+        spawn_reversed_share: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
         _require(robot in ROBOTS, "robot", f"one of {sorted(ROBOTS)}", robot)
@@ -120,6 +123,8 @@ class ShoreFollowingEnv(gym.Env):
                  "finite and >= 0", spawn_lateral)
         _require(spawn_before_turn is None or math.isfinite(spawn_before_turn),
                  "spawn_before_turn", "None or a finite distance in m", spawn_before_turn)
+        _require(0.0 <= spawn_reversed_share <= 1.0, "spawn_reversed_share", "in [0, 1]",
+                 spawn_reversed_share)
         _require(render_mode in (None, *self.metadata["render_modes"]), "render_mode",
                  f"None or one of {self.metadata['render_modes']}", render_mode)
         self.perturbation = Perturbation(
@@ -137,6 +142,7 @@ class ShoreFollowingEnv(gym.Env):
         self.target_speed = float(target_speed or self.params.target_speed)
         self.spawn_lateral = float(spawn_lateral)
         self.spawn_before_turn = spawn_before_turn
+        self.spawn_reversed_share = float(spawn_reversed_share)
         self.render_mode = render_mode
         self.observation_space = gym.spaces.Dict(
             laser=gym.spaces.Box(0.0, LASER_MAX_RANGE, (n_beams,), np.float32),
@@ -200,7 +206,10 @@ class ShoreFollowingEnv(gym.Env):
         arc = None
         if self.spawn_before_turn is not None:
             arc = lake.sharpest_turn_arc - self.spawn_before_turn
-        pose = lake.spawn_pose(rng, lateral, arc)
+        x, y, yaw = lake.spawn_pose(rng, lateral, arc)
+        if self.spawn_reversed_share > 0.0 and rng.random() < self.spawn_reversed_share:
+            yaw = math.remainder(yaw + math.pi, 2 * math.pi)
+        pose = (x, y, yaw)
         self.robot = make_robot(
             self.robot_name, lake.segments, pose, p.damping_scale, tuple(self.current.tolist())
         )

@@ -184,6 +184,24 @@ def test_peninsula_share_draws_that_share_of_peninsula_lakes_and_zero_none():
     assert 5 <= sum(name.startswith("peninsula-") for name in lake_names(peninsula_share=0.5)) <= 25
 
 
+def test_spawn_reversed_share_turns_that_share_of_the_spawns_round_and_zero_none():
+    def along_the_line(**kwargs) -> list[bool]:
+        """Per episode: does the spawn head along the follow line (shore on the right)?"""
+        env = ShoreFollowingEnv(n_beams=16, spawn_lateral=0.0, **kwargs)
+        heads_along = []
+        for episode in range(30):
+            x, y, yaw = env.reset(seed=0 if episode == 0 else None)[1]["pose"]
+            line = env.lake.follow_line
+            k = int(np.argmin(np.hypot(*(line - [x, y]).T)))
+            dx, dy = line[(k + 1) % len(line)] - line[k]
+            heads_along.append(math.cos(math.atan2(dy, dx) - yaw) > 0.0)
+        return heads_along
+
+    assert all(along_the_line()) and all(along_the_line(spawn_reversed_share=0.0))
+    assert not any(along_the_line(spawn_reversed_share=1.0))
+    assert 5 <= sum(along_the_line(spawn_reversed_share=0.5)) <= 25
+
+
 def test_current_is_fixed_or_drawn_per_episode():
     env = ShoreFollowingEnv(n_beams=16, lake="evaluation", current_speed=0.4,
                             current_direction=math.pi / 2)
@@ -264,6 +282,7 @@ def test_out_of_range_actions_are_clipped():
         (dict(target_speed=0.0), "target_speed"),
         (dict(spawn_lateral=-1.0), "spawn_lateral"),
         (dict(spawn_before_turn=math.nan), "spawn_before_turn"),
+        (dict(spawn_reversed_share=-0.1), "spawn_reversed_share"),
         (dict(render_mode="human"), "render_mode"),
     ],
 )

@@ -119,6 +119,9 @@ class TrainConf:
     # share of the training episodes on a random lake with a wedge peninsula (envs.lakes.
     # peninsula_lake: a hairpin like the evaluation lake's, at random; 0: star-shaped lakes only)
     peninsula_share: float = 0.0
+    # share of the training episodes spawned heading the other way along the line (shore on
+    # the left; the evaluation spawns the shore on the right; 0: all the evaluation's way)
+    spawn_reversed_share: float = 0.0
     batch_size: int = 16
     seq_len: int = 50
     replay_capacity: int = 1_000_000

@@ -104,6 +104,7 @@ _BOUNDS = (
     ("train.model_warmup_updates", 0, True),
     ("train.mirror_share", 0, True),
     ("train.peninsula_share", 0, True),
+    ("train.spawn_reversed_share", 0, True),
     ("agent.model.explore_segments", 0, True),
     ("agent.model.explore_correlation", 0, True),
     ("train.eval_every_episodes", 1, True),
@@ -122,6 +123,7 @@ _BOUNDS = (
 _UPPER_BOUNDS = (
     ("train.mirror_share", 1, True),
     ("train.peninsula_share", 1, True),
+    ("train.spawn_reversed_share", 1, True),
     ("agent.model.explore_segments", 1, True),
     ("agent.model.explore_correlation", 1, False),
 )

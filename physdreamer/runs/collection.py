@@ -32,6 +32,7 @@ def make_collector(cfg: DictConfig, agent, counters: dict) -> Collector:
         num_envs=cfg.collector.num_envs,
         transforms=(agent.primer(),),
         peninsula_share=cfg.train.peninsula_share,
+        spawn_reversed_share=cfg.train.spawn_reversed_share,
     )
     frames = EPISODE_STEPS * cfg.collector.num_envs
     random = cfg.train.prefill_episodes * EPISODE_STEPS > counters["env_steps"]
