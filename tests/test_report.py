@@ -242,14 +242,18 @@ def test_a_named_config_group_stands_for_the_keys_it_determines():
 
 @pytest.mark.parametrize(
     ("group", "key", "setting"),
-    [("dynamics", "overshoot", "45"), ("agent.model", "laser_nearest", "true")],
+    [
+        ("dynamics", "overshoot", "45"),
+        ("agent.model", "laser_nearest", "true"),
+        ("train", "peninsula_share", "0.5"),
+    ],
 )
 def test_a_key_an_older_run_lacks_takes_its_options_default(
     tmp_path: Path, group: str, key: str, setting: str
 ):
-    """A run saved before a key of its dynamics or agent option existed (``dynamics.overshoot``,
-    ``agent.model.laser_nearest``) groups with one at the option's default, not with one that
-    sets it."""
+    """A run saved before a key of its dynamics or agent option or of the train schema existed
+    (``dynamics.overshoot``, ``agent.model.laser_nearest``, ``train.peninsula_share``) groups
+    with one at the default, not with one that sets it."""
     dotted = f"{group}.{key}"
     for name, overrides in (("old", ()), ("new", ()), ("set", (f"{dotted}={setting}",))):
         cfg = compose_cfg("experiment=smoke", "dynamics=learned", *overrides)

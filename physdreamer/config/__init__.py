@@ -39,6 +39,7 @@ from physdreamer.config.schema import (
     HELD_SEGMENT,
     CollectorConf,
     Config,
+    LearnerConf,
     Mode,
     PerturbationConf,
     ReportConf,
@@ -49,12 +50,13 @@ from physdreamer.config.schema import (
 from physdreamer.config.validation import accepted_kwargs, check_target_kwargs, validate
 
 __all__ = [
-    "CONF_DIR", "EPISODE_STEPS", "HELD_SEGMENT", "PRETRAIN", "RESUMABLE_CHANGES", "SETTINGS_SUFFIX",
-    "CollectorConf", "Config", "Mode", "PerturbationConf", "ReportConf", "RobotConf", "TrainConf",
-    "TransferConf", "accepted_kwargs", "check_resume", "check_target_kwargs", "condition",
-    "condition_name", "group_option", "group_options", "learning_settings", "pretrained_checkpoint",
-    "pretrained_dynamics", "pretrains_dynamics", "register", "resume_or", "run_folder_config",
-    "save_config", "settings_differences", "target_config", "validate", "with_groups",
+    "CONF_DIR", "EPISODE_STEPS", "HELD_SEGMENT", "PRETRAIN", "RESUMABLE_CHANGES",
+    "SETTINGS_SUFFIX", "CollectorConf", "Config", "LearnerConf", "Mode", "PerturbationConf",
+    "ReportConf", "RobotConf", "TrainConf", "TransferConf", "accepted_kwargs", "check_resume",
+    "check_target_kwargs", "condition", "condition_name", "group_option", "group_options",
+    "learning_settings", "pretrained_checkpoint", "pretrained_dynamics", "pretrains_dynamics",
+    "register", "resume_or", "run_folder_config", "save_config", "settings_differences",
+    "target_config", "validate", "with_groups",
 ]
 
 

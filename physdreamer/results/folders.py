@@ -29,6 +29,9 @@ from omegaconf.errors import OmegaConfBaseException
 
 from physdreamer.config import (
     SETTINGS_SUFFIX,
+    CollectorConf,
+    LearnerConf,
+    TrainConf,
     group_option,
     run_folder_config,
     target_config,
@@ -191,15 +194,22 @@ def effective_config(cfg: DictConfig) -> DictConfig:
     return with_groups(own, transfer=cfg.transfer, mode=cfg.mode, seed=cfg.seed)
 
 
+#: the config nodes that no group selects: a key they lack takes the schema's default
+_SCHEMA_NODES = {"train": TrainConf, "learner": LearnerConf, "collector": CollectorConf}
+
+
 def with_option_defaults(cfg: DictConfig) -> DictConfig:
     """``cfg`` with the keys its robot, perturbation, dynamics and agent nodes lack (a run older
-    than the key) taken from their options' files as they are now: a new key's default keeps
-    the behaviour from before it, so an old run does not split from a new one on it."""
+    than the key) taken from their options' files as they are now, and those its train, learner
+    and collector nodes lack from the schema: a new key's default keeps the behaviour from
+    before it, so an old run does not split from a new one on it."""
     filled = {}
-    for group in ("robot", "perturbation", "dynamics", "agent"):
-        node = cfg.get(group)
+    for name in ("robot", "perturbation", "dynamics", "agent", *_SCHEMA_NODES):
+        node = cfg.get(name)
         try:
-            filled[group] = OmegaConf.merge(group_option(group, node.name), node)
+            base = (OmegaConf.structured(_SCHEMA_NODES[name]) if name in _SCHEMA_NODES
+                    else group_option(name, node.name))
+            filled[name] = OmegaConf.merge(base, node)
         except (AttributeError, ValueError, OmegaConfBaseException):
             continue  # no such node, or an option since renamed or changed: as it was written
     return with_groups(cfg, **filled)
