@@ -76,6 +76,7 @@ LABELS: dict[str, Label] = {
     "eval/forward_speed_mean": Label("forward speed", "m/s"),
     "eval/yaw_rate_abs_mean": Label("|yaw rate|", "rad/s"),
     "eval/collisions": Label("collisions", "per evaluation"),
+    "eval/shore_right_share": Label("steps with the shore on the right", "fraction"),
     "collect/reward_distance": Label("r_distance while collecting", "mean per step"),
     "collect/reward_velocity": Label("r_velocity while collecting", "mean per step"),
     "collect/cruising_share": Label("collected steps near the line, moving", "fraction"),

@@ -12,6 +12,8 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
+from envs.lidar import beam_angles
+from envs.shore_following import LASER_FOV, LASER_MAX_RANGE
 from physdreamer.results.folders import COMPONENTS
 from physdreamer.runs.environment import make_env
 from physdreamer.runs.run import Run
@@ -31,7 +33,9 @@ def rollout_episodes(
 
 
 def episode_arrays(rollout: TensorDict, target_distance: float = 10.0) -> dict[str, np.ndarray]:
-    """Per-step arrays ``[episodes, T]`` (pose ``[episodes, T, 3]``) of a stacked rollout."""
+    """Per-step arrays ``[episodes, T]`` (pose ``[episodes, T, 3]``) of a stacked rollout;
+    ``shore_bearing``: the nearest laser return's body-frame angle (rad, < 0 on the right; NaN
+    with no return in range)."""
     nxt = rollout["next"]
     arrays = {k: nxt[k].squeeze(-1).numpy() for k in COMPONENTS}
     arrays["distance"] = nxt["distance"].numpy()
@@ -40,6 +44,9 @@ def episode_arrays(rollout: TensorDict, target_distance: float = 10.0) -> dict[s
     arrays["pose"] = nxt["pose"].numpy()
     arrays["proprio"] = nxt["proprio"].numpy()
     arrays["action"] = rollout["action"].numpy()
+    laser = nxt["laser"].numpy()
+    bearing = beam_angles(laser.shape[-1], LASER_FOV)[laser.argmin(-1)]
+    arrays["shore_bearing"] = np.where(laser.min(-1) < LASER_MAX_RANGE, bearing, np.nan)
     return arrays
 
 
@@ -47,7 +54,9 @@ def summarize(arrays: dict[str, np.ndarray], warmup: int) -> dict[str, float]:
     """Mean, std, q10, q90 of each reward component over steps after ``warmup`` (``arrays``:
     ``[episodes, steps]``) and its worst episode's mean (one spawn that fails, e.g. at the
     hairpin, shows there where the mean blurs it); mean |distance error|, mean forward speed,
-    mean |yaw rate| (high with a low speed: spinning in place), collision steps."""
+    mean |yaw rate| (high with a low speed: spinning in place), collision steps, and the share
+    of steps with the nearest shore on the right, the spawn's way round (an agent that turns
+    round at the spawn follows the shore on its left: near 0)."""
     out = {}
     for k in COMPONENTS:
         episodes = arrays[k][:, warmup:]
@@ -63,6 +72,9 @@ def summarize(arrays: dict[str, np.ndarray], warmup: int) -> dict[str, float]:
     out["forward_speed_mean"] = arrays["proprio"][:, warmup:, 0].mean()
     out["yaw_rate_abs_mean"] = np.abs(arrays["proprio"][:, warmup:, 2]).mean()
     out["collisions"] = arrays["collision"].sum()
+    bearing = arrays["shore_bearing"][:, warmup:]
+    seen = np.isfinite(bearing)
+    out["shore_right_share"] = (bearing[seen] < 0).mean() if seen.any() else np.nan
     return {k: float(v) for k, v in out.items()}
 
 
