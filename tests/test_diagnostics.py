@@ -99,15 +99,22 @@ def test_the_evaluation_summary_counts_the_steps_with_the_shore_on_the_right():
     assert summarize(arrays, warmup=5)["shore_right_share"] == pytest.approx(15 / 25)
 
 
-@pytest.mark.parametrize(("reversed_share", "share"), [(0.0, 1.0), (1.0, 0.0)])
-def test_an_evaluation_reads_which_side_the_shore_is_on(reversed_share: float, share: float):
+@pytest.mark.parametrize(
+    ("policy", "reversed_share", "share"), [("scripted", 0.0, 1.0), ("standing", 1.0, 0.0)]
+)
+def test_an_evaluation_reads_which_side_the_shore_is_on(
+    policy: str, reversed_share: float, share: float
+):
     """The scripted controller follows the shore on its right; a boat left standing at a spawn
     turned round has it on its left."""
     cfg = compose_cfg()
     env = make_env(cfg.robot, cfg.perturbation, lake="evaluation", seed=0, spawn_lateral=0.0,
                    spawn_reversed_share=reversed_share)
-    standing = TensorDictModule(lambda laser: torch.zeros(*laser.shape[:-1], 2),
-                                in_keys=["laser"], out_keys=["action"])
-    policy = scripted_policy(cfg.robot) if reversed_share == 0.0 else standing
-    stats = evaluate(env, policy, episodes=1, max_steps=120, warmup=20)
+    policies = {
+        "scripted": scripted_policy(cfg.robot),
+        "standing": TensorDictModule(lambda laser: torch.zeros(*laser.shape[:-1], 2),
+                                     in_keys=["laser"], out_keys=["action"]),
+    }
+    stats = evaluate(env, policies[policy], episodes=1, max_steps=120, warmup=20)
+    env.close()
     assert stats["shore_right_share"] == share
