@@ -6,6 +6,7 @@ from pathlib import Path
 
 from conftest import launch, ok
 
+from physdreamer.runs import runtime
 from physdreamer.runs.console import competence
 
 
@@ -34,3 +35,17 @@ def test_a_run_without_a_tty_prints_its_folder_progress_lines_and_a_summary(tmp_
     assert "final evaluation at 1000 env steps" in summary and "competence" in summary
     assert f"plot: {run / 'plots' / 'learning_curves.png'}" in summary
     assert f"checkpoint: {run / 'checkpoint.pt'}" in summary
+
+
+def test_the_time_left_follows_the_recent_rate_not_the_average(monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(runtime.time, "monotonic", lambda: clock[0])
+    bar = runtime.ProgressLines(total=2000, desc="train", every_s=1.0, window=3)
+    clock[0] = 1.0
+    bar.update(1000)  # a fast prefill: 1,000 steps in 1 s
+    for _ in range(3):  # then 10 steps per 10 s
+        clock[0] += 10.0
+        bar.update(10)
+    # at the last 3 reports' rate (20 steps in 20 s) the 970 steps left take 970 s; the
+    # average since the start (1,030 steps in 31 s) would say 29 s
+    assert bar.line().endswith("0:16:10 left")

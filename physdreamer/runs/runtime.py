@@ -8,6 +8,7 @@ import random
 import signal
 import sys
 import time
+from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -89,14 +90,18 @@ class GracefulStop:
 class ProgressLines:
     """A progress report for logs (no TTY: ``nohup``, a scheduler, CI): one line every
     ``every_s`` seconds of wall time, with the count, the last ``set_postfix`` values, the
-    elapsed time and an estimate of the time left; the methods of a tqdm bar that the loops
-    use."""
+    elapsed time and an estimate of the time left at the rate of the last ``window`` reports
+    (a run's prefill steps come much faster than its training steps); the methods of a tqdm
+    bar that the loops use."""
 
-    def __init__(self, total: int, desc: str, every_s: float, initial: int = 0) -> None:
+    def __init__(
+        self, total: int, desc: str, every_s: float, initial: int = 0, window: int = 10
+    ) -> None:
         self.total, self.desc, self.every_s = total, desc, every_s
         self.n = self.initial = initial
         self.started = self.last = time.monotonic()
         self.postfix: dict[str, object] = {}
+        self.recent: deque[tuple[float, int]] = deque([(self.started, initial)], maxlen=window)
 
     def update(self, n: int = 1) -> None:
         self.n += n
@@ -115,9 +120,11 @@ class ProgressLines:
     def line(self) -> str:
         """``[train] 12000/40000 (30%) updates=2000 r_dist=1.2 | 0:12:00 elapsed, ~0:28:00
         left``."""
-        elapsed = time.monotonic() - self.started
-        done = self.n - self.initial
-        left = (self.total - self.n) * elapsed / done if done > 0 else float("nan")
+        now = time.monotonic()
+        elapsed = now - self.started
+        since, n_then = self.recent[0]
+        done = self.n - n_then
+        left = (self.total - self.n) * (now - since) / done if done > 0 else float("nan")
         share = 100 * self.n / self.total if self.total else 100.0
         extra = " ".join(
             f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.postfix.items()
@@ -132,6 +139,7 @@ class ProgressLines:
         if self.every_s > 0 and now - self.last >= self.every_s:
             self.last = now
             print(self.line(), flush=True)
+            self.recent.append((now, self.n))
 
 
 def _clock(seconds: float) -> str:
