@@ -6,6 +6,7 @@ from pathlib import Path
 
 from conftest import launch, ok
 
+from physdreamer.results.folders import read_metrics
 from physdreamer.runs import runtime
 from physdreamer.runs.console import competence
 
@@ -35,6 +36,9 @@ def test_a_run_without_a_tty_prints_its_folder_progress_lines_and_a_summary(tmp_
     assert "final evaluation at 1000 env steps" in summary and "competence" in summary
     assert f"plot: {run / 'plots' / 'learning_curves.png'}" in summary
     assert f"checkpoint: {run / 'checkpoint.pt'}" in summary
+    walls = {int(r["step"]): float(r["value"]) for r in read_metrics(run / "metrics.csv")
+             if r["name"] == "time/wall_s"}
+    assert 0 in walls and walls[0] <= max(walls.values())  # the untrained agent's evaluation too
 
 
 def test_the_time_left_follows_the_recent_rate_not_the_average(monkeypatch):

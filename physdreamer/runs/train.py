@@ -235,9 +235,10 @@ class Training:
         return self.cfg.seed + EVAL_SEED
 
     def evaluate_untrained(self) -> None:
-        """The untrained agent's evaluation, ``eval/step_000000.npz`` (row 0 of the curves)."""
+        """The untrained agent's evaluation, ``eval/step_000000.npz`` (row 0 of the curves),
+        with the wall time it took."""
         evaluation = run_evaluation(self.cfg, self.agent, self.run, "step_000000", self.eval_seed)
-        self.logger.log(evaluation, 0, 0)
+        self.logger.log(evaluation | self.wall(), 0, 0)
 
     def batch(self) -> TensorDictBase:
         """A replayed batch of slices ``[B, T]`` on the learner's device, a

@@ -56,7 +56,7 @@ def evaluations(run: Path) -> list[dict[str, float]]:
     out = []
     for (step, updates), values in sorted(rows.items()):
         if R_DIST in values:
-            wall = values.get("time/wall_s")
+            wall = values.get("time/wall_s", 0.0 if step == 0 else None)  # 0: the untrained agent
             saved = run / "eval" / f"step_{step:06d}.npz"
             if wall is None:  # a run from before time/wall_s: its evaluation file's age
                 known = saved.exists() and config.exists()
