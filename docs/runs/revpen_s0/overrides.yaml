@@ -1,0 +1,5 @@
+- seed=0
+- threads=1
+- progress=false
+- train.spawn_reversed_share=0.5
+- train.peninsula_share=0.5
