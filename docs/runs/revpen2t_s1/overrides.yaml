@@ -1,0 +1,4 @@
+- seed=1
+- progress=false
+- train.spawn_reversed_share=0.5
+- train.peninsula_share=0.5
