@@ -98,9 +98,10 @@ class ProgressLines:
         self, total: int, desc: str, every_s: float, initial: int = 0, window: int = 10
     ) -> None:
         self.total, self.desc, self.every_s = total, desc, every_s
-        self.n = self.initial = initial
-        self.started = self.last = time.monotonic()
+        self.n = initial
+        self.started = time.monotonic()
         self.postfix: dict[str, object] = {}
+        # (time, count) of the start and the last reports: the rate of the time left
         self.recent: deque[tuple[float, int]] = deque([(self.started, initial)], maxlen=window)
 
     def update(self, n: int = 1) -> None:
@@ -136,8 +137,7 @@ class ProgressLines:
 
     def _maybe_report(self) -> None:
         now = time.monotonic()
-        if self.every_s > 0 and now - self.last >= self.every_s:
-            self.last = now
+        if self.every_s > 0 and now - self.recent[-1][0] >= self.every_s:
             print(self.line(), flush=True)
             self.recent.append((now, self.n))
 
